@@ -1,0 +1,121 @@
+"""The `gcs` command line: plan, simulate, demo (serve and sim arrive with the service)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from gcs.planning.field import FieldError, load_field_spec
+from gcs.planning.plan import Plan, PlanParams
+from gcs.planning.planner import PlanningError, plan_field
+
+
+def _params(args: argparse.Namespace) -> PlanParams:
+    fields = {
+        "drones": args.drones,
+        "spray_radius": args.spray_radius,
+        "spray_height": args.height,
+        "speed": args.speed,
+        "lane_heading_deg": args.heading,
+        "headland": args.headland,
+        "apf_preset": args.apf,
+    }
+    return PlanParams(**{k: v for k, v in fields.items() if v is not None})
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Plan a field file and write the plan JSON (and a picture)."""
+    if args.schema:
+        Path(args.schema).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.schema).write_text(json.dumps(Plan.model_json_schema(), indent=2))
+        print(f"wrote {args.schema}")
+        if not args.field:
+            return 0
+    if not args.field:
+        print("gcs plan: a FIELD file is required", file=sys.stderr)
+        return 2
+    try:
+        field = load_field_spec(args.field)
+        plan = plan_field(field, _params(args))
+    except (FieldError, ValidationError, PlanningError, ValueError, OSError) as exc:
+        print(f"gcs plan: {args.field}: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(plan.model_dump_json())
+    m = plan.metrics
+    print(
+        f"planned {plan.field_name or args.field}: {len(plan.drones)} drones, {m.lane_count} lanes "
+        f"in {m.cell_count} cell(s), spray phase {m.spray_phase_time_s:.1f} s, predicted "
+        f"operation {m.predicted_operation_time_s:.1f} s, min clearance "
+        f"{m.min_obstacle_clearance_m:.2f} m, min separation {m.min_separation_m:.2f} m, "
+        f"planned in {m.planning_time_s * 1000:.0f} ms → {out}"
+    )
+    if args.svg:
+        from gcs.plot import draw_plan
+
+        print(f"picture → {draw_plan(plan, field, args.svg)}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """Until the service exists: plan the paper's field and write the picture."""
+    root = Path(__file__).resolve().parent.parent
+    ns = argparse.Namespace(
+        field=str(root / "examples" / "paper_field.json"),
+        out=str(Path(args.out) / "paper_plan.json"),
+        svg=str(Path(args.out) / "paper_plan.png"),
+        schema=None,
+        drones=None,
+        spray_radius=None,
+        height=None,
+        speed=None,
+        heading=None,
+        headland=None,
+        apf=None,
+    )
+    return cmd_plan(ns)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gcs", description="agrifleet ground control")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("plan", help="plan a field for a formation of spraying drones")
+    p.add_argument("field", nargs="?", help="field spec (JSON or GeoJSON)")
+    p.add_argument("--drones", type=int, help="formation size (default 5)")
+    p.add_argument("--spray-radius", type=float, help="spray radius at spray height [m]")
+    p.add_argument("--height", type=float, help="spray height above home [m]")
+    p.add_argument("--speed", type=float, help="spray speed [m/s]")
+    p.add_argument("--heading", type=float, help="lane direction [deg from east, CCW]")
+    p.add_argument("--headland", type=float, help="lane inset from the boundary [m]")
+    p.add_argument("--apf", choices=["default", "paper"], help="APF gain preset")
+    p.add_argument("--out", default="plan.json", help="plan JSON to write")
+    p.add_argument("--svg", help="picture to write (.svg or .png)")
+    p.add_argument("--schema", help="also write the plan's JSON Schema here")
+    p.set_defaults(func=cmd_plan)
+
+    d = sub.add_parser("demo", help="plan the paper's field and draw it")
+    d.add_argument("--out", default="out", help="directory for the demo's files")
+    d.set_defaults(func=cmd_demo)
+
+    try:
+        from gcs import cli_simulate
+    except ImportError:  # the control layer is optional until it lands
+        cli_simulate = None
+    if cli_simulate is not None:
+        cli_simulate.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+r"""Improved artificial potential field (APF) with a loop force, vectorised over drones.
+
+Every drone ``i`` at ``p_i`` is pulled toward its goal ``g_i`` (its formation slot, which moves
+along the route with velocity ``ġ_i``) and pushed away from obstacles and other drones. As
+implemented (all vectors in the horizontal ENU plane; the formation flies at spray height):
+
+Attraction (paper, with the a1/a2 switch at the formation radius ``R_p``)::
+
+    F_pt = a(l)·(g − p),   l = |g − p|,   a = a1 if l < R_p else a2
+
+Repulsion, obstacle ``j`` with centre ``o_j``: measured from the *surface* of the obstacle
+grown by the clearance, ``d = |p − o_j| − (R0_j + c)`` (for polygons, the distance to the
+polygon minus ``c``). From the paper's potential
+``U = b[(d/ρ0)² − 2 ln(d/ρ0) − 1]`` for ``0 < d ≤ ρ0`` (+∞ at the surface, 0 with zero slope at
+``d = ρ0``)::
+
+    F_po = −∇U = (2b/ρ0)·(ρ0/d − d/ρ0)·n̂,     n̂ = (p − nearest surface point)/|…|
+
+The paper's printed ``b(1/ρ0 − 1/l)`` has the wrong sign and units; we derive from U (DESIGN
+§4). ``d`` is clamped below at ``d_min`` so the force stays finite in floating point.
+
+Loop force (paper's three-vector product read as a tangential force, DESIGN §4), active only
+inside the obstacle's zone ``d < ρ0``::
+
+    F_p = F_pt + F_po_j
+    F_pot = μ · max(|F_p·F_pt| / |F_pt|, κ·|F_pt|) · σ_ij · (ẑ × n̂)
+
+``σ_ij ∈ {−1, +1}`` is the circulation side, chosen once when drone ``i`` enters obstacle
+``j``'s zone from ``sign(ẑ·[(p − o) × (g − p)])`` (go round on the side the goal is on) and
+kept until it leaves the zone by a hysteresis margin: recomputing it every step flips it on the
+obstacle–goal line, exactly the trap it exists to escape. The goal used for the side is where
+the moving goal will be ``LOOK_AHEAD`` s later (a drone sitting on its slot has ``g − p = 0``).
+Where a follower's sign is ambiguous (goal within ±``ambiguity`` rad of straight behind the
+obstacle) it takes the leader's side for that obstacle, or the side the leader's geometry gives
+if the leader has not met it yet, so drones whose lanes all run into one obstacle go round it
+the same way. A follower whose own side is clear keeps it: forcing it across the leader's lane
+would cross its neighbours' paths. An exactly head-on leader goes counter-clockwise. The floor
+``κ·|F_pt|`` is ours: at the exact equilibrium
+``F_p = 0`` and the paper's magnitude vanishes, so a drone placed there would stay.
+
+Separation between drones uses the same potential with ``d = |p_i − p_k| − s_min`` and reach
+``ρ_s``, gain ``b_s``.
+
+Kinematics (paper: ``v = F/m_p·δ``): the velocity command is the goal's own velocity (feed-
+forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/m_p``, capped at
+``v_max``. Two safety layers of ours keep the output flyable: the component of the command
+toward any obstacle is limited to ``√(2·a_brake·(d − d_stop))`` (a drone that honours ``a_max``
+can always stop before the grown surface), and the velocity changes by at most ``a_max·dt`` per
+step. Heading follows the paper, ``ψ = atan2(F_y, F_x)`` of the resulting motion;
+``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the horizontal plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+D_MIN = 0.02  # m: floor of the surface distance inside the force law
+D_STOP = 0.05  # m: the braking envelope stops this far outside the grown surface
+HYSTERESIS = 1.25  # the loop side is released beyond HYSTERESIS × ρ0
+LOOK_AHEAD = 2.0  # s: the side is chosen toward where the moving goal will be
+
+
+@dataclass(frozen=True)
+class ApfConfig:
+    """Gains and limits (see module docstring for where each enters)."""
+
+    a1: float = 1.0
+    a2: float = 0.6
+    formation_radius: float = 15.0
+    b: float = 4.0
+    rho0: float = 3.0
+    mu: float = 1.5
+    loop_floor: float = 0.2
+    separation: float = 1.5
+    separation_rho: float = 1.0
+    b_sep: float = 2.0
+    gain: float = 1.0  # δ / m_p [s/kg · kg] so that a1 is in 1/s
+    v_max: float = 6.0
+    a_max: float = 2.0
+    brake_fraction: float = 0.8
+    ambiguity: float = 0.15  # rad
+    use_loop: bool = True
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Obstacles grown by the clearance: circles and polygon edge lists (ENU metres)."""
+
+    centers: np.ndarray  # (M, 2)
+    radii: np.ndarray  # (M,) R0 + clearance
+    poly_edges: tuple[np.ndarray, ...] = ()  # each (E, 2, 2): segment endpoints
+    poly_clearance: float = 0.0
+
+    @property
+    def count(self) -> int:
+        return len(self.radii) + len(self.poly_edges)
+
+    def distances(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Surface distance d (N, M), outward normal n̂ (N, M, 2), and centres (N, M, 2).
+
+        "Centre" is the obstacle centre for a circle and the nearest polygon point for a
+        polygon: the point the loop force circulates about.
+        """
+        n = p.shape[0]
+        ds, ns, cs = [], [], []
+        if len(self.radii):
+            rel = p[:, None, :] - self.centers[None, :, :]
+            dist = np.sqrt(np.einsum("nmk,nmk->nm", rel, rel))
+            safe = np.maximum(dist, 1e-9)
+            ds.append(dist - self.radii[None, :])
+            ns.append(rel / safe[..., None])
+            cs.append(np.broadcast_to(self.centers[None], (n, len(self.radii), 2)))
+        for edges in self.poly_edges:
+            a, b = edges[:, 0, :], edges[:, 1, :]
+            ab = b - a
+            ap = p[:, None, :] - a[None, :, :]
+            t = np.clip(
+                np.einsum("nek,ek->ne", ap, ab) / np.maximum(np.einsum("ek,ek->e", ab, ab), 1e-12),
+                0.0,
+                1.0,
+            )
+            closest = a[None] + t[..., None] * ab[None]
+            rel = p[:, None, :] - closest
+            dist = np.sqrt(np.einsum("nek,nek->ne", rel, rel))
+            k = np.argmin(dist, axis=1)
+            idx = np.arange(n)
+            dmin = dist[idx, k]
+            ds.append((dmin - self.poly_clearance)[:, None])
+            ns.append((rel[idx, k] / np.maximum(dmin, 1e-9)[:, None])[:, None, :])
+            cs.append(closest[idx, k][:, None, :])
+        if not ds:
+            return np.zeros((n, 0)), np.zeros((n, 0, 2)), np.zeros((n, 0, 2))
+        return np.concatenate(ds, 1), np.concatenate(ns, 1), np.concatenate(cs, 1)
+
+
+def _perp(v: np.ndarray) -> np.ndarray:
+    """ẑ × v for (…, 2) vectors: rotate counter-clockwise by 90°."""
+    return np.stack([-v[..., 1], v[..., 0]], axis=-1)
+
+
+def repulsion_magnitude(d: np.ndarray, rho: float, b: float) -> np.ndarray:
+    """|−∇U| = (2b/ρ)(ρ/d − d/ρ) inside the zone, 0 outside."""
+    dc = np.maximum(d, D_MIN)
+    mag = (2.0 * b / rho) * (rho / dc - dc / rho)
+    return np.where(d < rho, mag, 0.0)
+
+
+def attraction(p: np.ndarray, goal: np.ndarray, cfg: ApfConfig) -> np.ndarray:
+    """F_pt = a(l)·(g − p) with the a1/a2 switch at R_p."""
+    e = goal - p
+    dist = np.linalg.norm(e, axis=-1, keepdims=True)
+    a = np.where(dist < cfg.formation_radius, cfg.a1, cfg.a2)
+    return a * e
+
+
+@dataclass
+class ApfState:
+    """Per-drone kinematic state and loop-force sides (mutable, owned by one run)."""
+
+    p: np.ndarray  # (N, 2)
+    v: np.ndarray  # (N, 2)
+    side: np.ndarray  # (N, M) int8: 0 = not engaged, ±1 = circulation side
+
+
+def new_state(p: np.ndarray, v: np.ndarray, obstacle_count: int) -> ApfState:
+    """A state at rest-or-moving positions with no loop encounters yet."""
+    return ApfState(
+        p=np.array(p, float), v=np.array(v, float), side=np.zeros((len(p), obstacle_count), np.int8)
+    )
+
+
+def choose_sides(
+    state: ApfState,
+    d: np.ndarray,
+    centre: np.ndarray,
+    goal: np.ndarray,
+    goal_velocity: np.ndarray,
+    outward: np.ndarray,
+    cfg: ApfConfig,
+) -> None:
+    """Assign circulation sides on zone entry; release them past the hysteresis margin.
+
+    ``outward`` (N, 2) is each drone's direction away from the formation centre across the
+    band (zero for a drone on the centre line).
+    """
+    state.side[d > HYSTERESIS * cfg.rho0] = 0
+    entering = (d < cfg.rho0) & (state.side == 0)
+    if not entering.any():
+        return
+    rel = state.p[:, None, :] - centre  # obstacle → drone
+    # Where the goal will be shortly: a drone sitting on its moving slot still has a heading.
+    ahead = goal + LOOK_AHEAD * goal_velocity
+    to_goal = ahead[:, None, :] - state.p[:, None, :]
+    cross = rel[..., 0] * to_goal[..., 1] - rel[..., 1] * to_goal[..., 0]
+    norm = np.linalg.norm(rel, axis=-1) * np.linalg.norm(to_goal, axis=-1)
+    ambiguous = np.abs(cross) <= np.sin(cfg.ambiguity) * np.maximum(norm, 1e-9)
+    own = np.where(cross >= 0, 1, -1).astype(np.int8)
+    for i, j in zip(*np.nonzero(entering), strict=True):  # row-major: the leader first
+        if i == 0 or not ambiguous[i, j]:
+            state.side[i, j] = own[i, j]  # exactly head-on: +1 (counter-clockwise)
+        elif state.side[0, j] != 0:
+            state.side[i, j] = state.side[0, j]
+        else:
+            state.side[i, j] = own[0, j]  # the side the leader's geometry gives
+
+
+def step(
+    state: ApfState,
+    goal: np.ndarray,
+    goal_velocity: np.ndarray,
+    obstacles: Obstacles,
+    cfg: ApfConfig,
+    dt: float,
+    outward: np.ndarray,
+) -> np.ndarray:
+    """Advance every drone by ``dt``; returns the acceleration applied (N, 2)."""
+    p = state.p
+    f = attraction(p, goal, cfg)
+    if obstacles.count:
+        d, nrm, centre = obstacles.distances(p)
+        mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
+        f_po = mag[..., None] * nrm  # (N, M, 2)
+        f = f + f_po.sum(axis=1)
+        if cfg.use_loop and cfg.mu > 0:
+            choose_sides(state, d, centre, goal, goal_velocity, outward, cfg)
+            f_pt = attraction(p, goal, cfg)  # (N, 2)
+            f_pt_norm = np.linalg.norm(f_pt, axis=-1)  # (N,)
+            f_p = f_pt[:, None, :] + f_po  # (N, M, 2)
+            proj = np.abs(np.einsum("nmk,nk->nm", f_p, f_pt)) / np.maximum(f_pt_norm[:, None], 1e-9)
+            loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm[:, None])
+            # Only while the attraction points into the obstacle: once past it the drone is
+            # released to its goal instead of being carried round a second time.
+            into = np.einsum("nmk,nk->nm", nrm, f_pt) < 0
+            active = (d < cfg.rho0) & (state.side != 0) & into
+            tangent = _perp(nrm) * state.side[..., None]
+            f = f + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(axis=1)
+    else:
+        d = np.zeros((len(p), 0))
+        nrm = np.zeros((len(p), 0, 2))
+    if len(p) > 1 and cfg.b_sep > 0:
+        rel = p[:, None, :] - p[None, :, :]
+        dist = np.sqrt(np.einsum("nmk,nmk->nm", rel, rel))
+        np.fill_diagonal(dist, np.inf)
+        dsep = dist - cfg.separation
+        mag = repulsion_magnitude(dsep, cfg.separation_rho, cfg.b_sep)
+        f = f + (mag[..., None] * rel / np.maximum(dist, 1e-9)[..., None]).sum(axis=1)
+
+    v_cmd = goal_velocity + cfg.gain * f
+    speed = np.linalg.norm(v_cmd, axis=-1, keepdims=True)
+    v_cmd = np.where(speed > cfg.v_max, v_cmd * (cfg.v_max / np.maximum(speed, 1e-12)), v_cmd)
+    if d.shape[1]:
+        # Braking envelope: the speed toward each obstacle never exceeds what a_brake can stop
+        # before the grown surface. Applied obstacle by obstacle (they rarely overlap).
+        v_cmd = _brake(v_cmd, d, nrm, cfg)
+    v_old = state.v
+    dv = v_cmd - state.v
+    dv_norm = np.linalg.norm(dv, axis=-1, keepdims=True)
+    lim = cfg.a_max * dt
+    dv = np.where(dv_norm > lim, dv * (lim / np.maximum(dv_norm, 1e-12)), dv)
+    v_new = state.v + dv
+    if d.shape[1]:
+        # The envelope comes first within the a_max budget: the braking correction is kept
+        # whole and the rest of the change shrunk to fit (|α·dv + c| = a_max·dt). Only if
+        # braking alone needs more than a_max does it exceed it.
+        corr = _brake(v_new, d, nrm, cfg) - v_new
+        need = np.linalg.norm(corr, axis=-1) > 1e-12
+        if need.any():
+            uu = np.einsum("nk,nk->n", dv, dv)
+            uc = np.einsum("nk,nk->n", dv, corr)
+            cc = np.einsum("nk,nk->n", corr, corr)
+            disc = np.maximum(uc**2 - uu * (cc - lim**2), 0.0)
+            alpha = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
+            alpha = np.where(need, alpha, 1.0)[:, None]
+            v_new = state.v + alpha * dv + np.where(need[:, None], corr, 0.0)
+            v_new = _brake(v_new, d, nrm, cfg)
+    state.p = p + 0.5 * (state.v + v_new) * dt
+    state.v = v_new
+    return (v_new - v_old) / dt
+
+
+def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig) -> np.ndarray:
+    """Remove any speed toward an obstacle beyond √(2·a_brake·(d − d_stop))."""
+    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * np.maximum(d - D_STOP, 0.0))
+    for j in range(d.shape[1]):
+        toward = -np.einsum("nk,nk->n", v, nrm[:, j])
+        v = v + np.maximum(toward - allowed[:, j], 0.0)[:, None] * nrm[:, j]
+    return v

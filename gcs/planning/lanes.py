@@ -1,0 +1,248 @@
+"""Coverage lanes for a formation band: heading, boustrophedon cells, visiting order.
+
+Method (all in a frame rotated so that lanes run along ``+x'``):
+
+1. Lane region = the field's exteriors with holes filled, shrunk by the headland. Holes are
+   no-spray zones, not walls: the formation flies over them with the pump off (each drone's
+   pump is switched by the exact geometry later), which keeps lanes long and turns few.
+2. Heading = direction of the longest edge of the largest exterior (or given): lanes parallel
+   to the longest edge minimise the number of turns for near-convex fields.
+3. Bands of width ``B = N·w`` tile the region across ``y'``, the first aligned to the lowest
+   edge (so a rectangle of height ``k·B`` is tiled exactly) and the last flush with the
+   highest: the remainder becomes an overlap with the previous band, where the drones whose
+   lines that band already sprayed keep the pump off (``fresh``), rather than a missed strip.
+   The band strip
+   ``{c − B/2 ≤ y' ≤ c + B/2}`` ∩ region splits into pieces; each piece's ``x'`` extent is one
+   lane. A concave field thus yields several lanes per band and no lane leaves the field
+   (boustrophedon cell decomposition, Choset 2000: consecutive pieces that overlap in ``x'``
+   one-to-one belong to one cell; a split or a merge starts new cells).
+4. Within a cell lanes alternate direction. Cells are visited greedily, nearest entry first
+   (each cell may be entered at its first or last lane, at either end).
+5. Between consecutive lanes of one cell both lane ends are pushed out to the farther of the
+   two, so the turn is a clean semicircle of radius ``B/2`` beyond the last sprayed point.
+
+The headland strip (``headland > 0``) is left unsprayed by the lanes and reported; turns then
+stay inside the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely import affinity
+from shapely.geometry import MultiPolygon, Polygon, box
+
+from gcs.planning.field import FieldError
+
+
+@dataclass(frozen=True)
+class LaneSegment:
+    """One pass of the band centre from ``start`` to ``end`` (ENU metres)."""
+
+    index: int  # visiting order
+    cell: int
+    band: int  # band number across the field (0 = lowest y')
+    start: tuple[float, float]
+    end: tuple[float, float]
+    spray_span: tuple[float, float]  # x' interval of the field inside this band piece
+    fresh: tuple[float, float]  # y' interval not sprayed by another band: pump off outside
+
+
+@dataclass(frozen=True)
+class LanePlan:
+    """Lanes in visiting order and the frame they were made in."""
+
+    heading: float  # rad, ENU, direction of +x'
+    band_width: float
+    lanes: tuple[LaneSegment, ...]
+    cell_count: int
+    region_area: float
+    headland_area: float
+
+    def to_lane_frame(self, xy: np.ndarray) -> np.ndarray:
+        """ENU (…, 2) → lane frame (x' along lanes, y' across)."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        x, y = xy[..., 0], xy[..., 1]
+        return np.stack([c * x + s * y, -s * x + c * y], axis=-1)
+
+    def from_lane_frame(self, xy: np.ndarray) -> np.ndarray:
+        """Lane frame (…, 2) → ENU."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        x, y = xy[..., 0], xy[..., 1]
+        return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def _parts(geom: Polygon | MultiPolygon) -> list[Polygon]:
+    if geom.is_empty:
+        return []
+    if isinstance(geom, Polygon):
+        return [geom]
+    return [g for g in getattr(geom, "geoms", []) if isinstance(g, Polygon) and not g.is_empty]
+
+
+def filled(boundary: Polygon | MultiPolygon) -> Polygon | MultiPolygon:
+    """The boundary with its holes filled."""
+    return shapely.union_all([Polygon(p.exterior) for p in _parts(boundary)])
+
+
+def longest_edge_heading(boundary: Polygon | MultiPolygon) -> float:
+    """Direction [rad, ENU, in (−π/2, π/2]] of the longest edge of the largest exterior."""
+    largest = max(_parts(boundary), key=lambda p: p.area)
+    ring = np.asarray(largest.exterior.coords)
+    d = np.diff(ring, axis=0)
+    k = int(np.argmax(np.hypot(d[:, 0], d[:, 1])))
+    ang = math.atan2(d[k, 1], d[k, 0])
+    # A lane direction is an axis, not a vector: fold into (−π/2, π/2].
+    if ang <= -math.pi / 2:
+        ang += math.pi
+    elif ang > math.pi / 2:
+        ang -= math.pi
+    return ang
+
+
+def plan_lanes(
+    boundary: Polygon | MultiPolygon,
+    band: float,
+    heading: float | None = None,
+    headland: float = 0.0,
+    start: tuple[float, float] = (0.0, 0.0),
+    min_piece_area: float | None = None,
+) -> LanePlan:
+    """Lanes for a band of width ``band`` over the field ``boundary`` (ENU metres)."""
+    if band <= 0:
+        raise ValueError(f"band width must be positive, got {band}")
+    region = filled(boundary)
+    if headland > 0:
+        region = region.buffer(-headland, join_style="mitre")
+    if region.is_empty or region.area <= 0:
+        raise FieldError("params.headland", f"a headland of {headland} m leaves no field to spray")
+    headland_area = float(filled(boundary).area - region.area)
+    ang = longest_edge_heading(boundary) if heading is None else float(heading)
+    rot = affinity.rotate(region, -ang, origin=(0, 0), use_radians=True)
+    minx, miny, maxx, maxy = rot.bounds
+    n_bands = max(1, math.ceil((maxy - miny) / band - 1e-9))
+    centres = miny + band * (np.arange(n_bands) + 0.5)
+    fresh = [(c - band / 2, c + band / 2) for c in centres]
+    if n_bands > 1 and centres[-1] + band / 2 > maxy + 1e-9:
+        # The last band would hang over the far edge and leave a strip up to one swath wide
+        # unsprayed there; instead it is laid flush with that edge, and the pump stays off on
+        # the lines that the previous band already sprayed (overlap < one spray radius).
+        centres[-1] = maxy - band / 2
+        fresh[-1] = (centres[-2] + band / 2, maxy)
+    tiny = min_piece_area if min_piece_area is not None else 0.05 * band * band
+
+    # Pieces per band, in x' order: (x0, x1).
+    pieces: list[list[tuple[float, float]]] = []
+    for k in range(n_bands):
+        c = float(centres[k])
+        strip = box(minx - 1.0, c - band / 2, maxx + 1.0, c + band / 2)
+        parts = [p for p in _parts(rot.intersection(strip)) if p.area > tiny]
+        pieces.append(sorted((p.bounds[0], p.bounds[2]) for p in parts))
+
+    cells = _decompose(pieces)
+    c0, s0 = math.cos(ang), math.sin(ang)
+    sx, sy = c0 * start[0] + s0 * start[1], -s0 * start[0] + c0 * start[1]
+    ordered = _order_cells(cells, centres, (sx, sy))
+
+    lanes: list[LaneSegment] = []
+    for cell_id, cell_lanes in enumerate(ordered):
+        # cell_lanes: list of (band k, x0, x1, direction +1/-1) in flying order.
+        ends = [list(_lane_ends(x0, x1, d)) for _, x0, x1, d in cell_lanes]
+        for j in range(len(cell_lanes) - 1):
+            # Push the shared turn side out to the farther of the two ends.
+            d = cell_lanes[j][3]
+            turn_x = max(ends[j][1], ends[j + 1][0]) if d > 0 else min(ends[j][1], ends[j + 1][0])
+            ends[j][1] = turn_x
+            ends[j + 1][0] = turn_x
+        for (k, x0, x1, _), (xs, xe) in zip(cell_lanes, ends, strict=True):
+            c = float(centres[k])
+            p = np.array([[xs, c], [xe, c]])
+            enu = np.stack([c0 * p[:, 0] - s0 * p[:, 1], s0 * p[:, 0] + c0 * p[:, 1]], axis=1)
+            lanes.append(
+                LaneSegment(
+                    index=len(lanes),
+                    cell=cell_id,
+                    band=k,
+                    start=(float(enu[0, 0]), float(enu[0, 1])),
+                    end=(float(enu[1, 0]), float(enu[1, 1])),
+                    spray_span=(float(x0), float(x1)),
+                    fresh=(float(fresh[k][0]), float(fresh[k][1])),
+                )
+            )
+    return LanePlan(
+        heading=ang,
+        band_width=band,
+        lanes=tuple(lanes),
+        cell_count=len(ordered),
+        region_area=float(region.area),
+        headland_area=headland_area,
+    )
+
+
+def _lane_ends(x0: float, x1: float, direction: int) -> tuple[float, float]:
+    return (x0, x1) if direction > 0 else (x1, x0)
+
+
+def _decompose(pieces: list[list[tuple[float, float]]]) -> list[list[tuple[int, float, float]]]:
+    """Group band pieces into cells: one-to-one x'-overlap between neighbouring bands."""
+
+    def overlaps(a: tuple[float, float], b: tuple[float, float]) -> bool:
+        return min(a[1], b[1]) - max(a[0], b[0]) > 0
+
+    cells: list[list[tuple[int, float, float]]] = []
+    open_cell: dict[int, int] = {}  # piece index in previous band → cell id
+    for k, band_pieces in enumerate(pieces):
+        prev = pieces[k - 1] if k > 0 else []
+        new_open: dict[int, int] = {}
+        for i, piece in enumerate(band_pieces):
+            below = [j for j, q in enumerate(prev) if overlaps(piece, q)]
+            if len(below) == 1:
+                j = below[0]
+                above_of_j = [m for m, r in enumerate(band_pieces) if overlaps(r, prev[j])]
+                if len(above_of_j) == 1 and j in open_cell:
+                    cid = open_cell[j]
+                    cells[cid].append((k, *piece))
+                    new_open[i] = cid
+                    continue
+            cells.append([(k, *piece)])
+            new_open[i] = len(cells) - 1
+        open_cell = new_open
+    return cells
+
+
+def _order_cells(
+    cells: list[list[tuple[int, float, float]]],
+    centres: np.ndarray,
+    start: tuple[float, float],
+) -> list[list[tuple[int, float, float, int]]]:
+    """Greedy nearest-entry order of cells; boustrophedon inside each (lane frame)."""
+    remaining = list(range(len(cells)))
+    pos = np.array(start, dtype=float)
+    out: list[list[tuple[int, float, float, int]]] = []
+    while remaining:
+        best = None
+        for cid in remaining:
+            lanes = cells[cid]
+            for reverse in (False, True):
+                seq = lanes[::-1] if reverse else lanes
+                for first_dir in (1, -1):
+                    k, x0, x1 = seq[0]
+                    entry = np.array([x0 if first_dir > 0 else x1, centres[k]])
+                    dist = float(np.hypot(*(entry - pos)))
+                    if best is None or dist < best[0] - 1e-9:
+                        best = (dist, cid, reverse, first_dir)
+        assert best is not None
+        _, cid, reverse, direction = best
+        seq = cells[cid][::-1] if reverse else cells[cid]
+        flown = []
+        for k, x0, x1 in seq:
+            flown.append((k, x0, x1, direction))
+            direction = -direction
+        k, x0, x1, d = flown[-1]
+        pos = np.array([x1 if d > 0 else x0, centres[k]])
+        out.append(flown)
+        remaining.remove(cid)
+    return out

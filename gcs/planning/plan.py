@@ -1,0 +1,178 @@
+"""The plan document: what `gcs plan` writes and every later stage reads.
+
+One pydantic model, serialised as JSON (its JSON Schema is exported by ``gcs plan --schema``).
+Samples are stored column-wise (one array per quantity) so a 20-minute, 5-drone plan stays a
+few megabytes. Local ENU metres about ``origin`` (x east, y north, z up relative to home),
+yaw in ENU radians (0 = east, counter-clockwise), and lon/lat degrees for the same samples.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from gcs.planning.trajectory import Trajectory
+
+PLAN_VERSION = 1
+
+
+class Origin(BaseModel):
+    """WGS84 origin of the local ENU frame (the field's reference point, also home)."""
+
+    lon: float = Field(ge=-180, le=180)
+    lat: float = Field(ge=-90, le=90)
+
+
+class ApfParams(BaseModel):
+    """Gains of the improved APF (see gcs.planning.apf for the equations)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    a1: float = Field(2.0, gt=0, description="attraction gain inside R_p [1/s]")
+    a2: float = Field(1.2, gt=0, description="attraction gain outside R_p [1/s]")
+    formation_radius: float = Field(15.0, gt=0, description="R_p: attraction switch radius [m]")
+    b: float = Field(1.0, gt=0, description="repulsion gain [m/s]")
+    rho0: float = Field(2.0, gt=0, description="repulsive field radius beyond the surface [m]")
+    mu: float = Field(1.5, ge=0, description="loop-force gain (0 disables it)")
+    loop_floor: float = Field(
+        0.2, ge=0, description="loop force never below this × |F_pt| inside the zone"
+    )
+    clearance: float = Field(
+        1.2, ge=0, description="drone half-span + safety added to every obstacle [m]"
+    )
+    separation: float = Field(1.5, gt=0, description="minimum distance between drones [m]")
+    separation_rho: float = Field(1.5, gt=0, description="inter-drone repulsion reach [m]")
+    b_sep: float = Field(3.0, ge=0, description="inter-drone repulsion gain [m/s]")
+    formation_mass: float = Field(1.0, gt=0, description="m_p in v = F/m_p·δ (scales gains)")
+    lookahead: float = Field(4.0, gt=0, description="leader's goal distance ahead on route [m]")
+
+
+class PlanParams(BaseModel):
+    """Fleet, spray and planner parameters a plan was made with."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    drones: int = Field(5, ge=1, le=50)
+    spray_radius: float = Field(1.5, gt=0, le=20, description="spray radius at spray height [m]")
+    spray_height: float = Field(3.0, gt=0, le=50, description="height above home [m]")
+    speed: float = Field(5.0, gt=0, le=20, description="spray (lane) speed [m/s]")
+    max_speed: float | None = Field(
+        None, gt=0, le=25, description="v_max for catching up after a detour; default 1.2 × speed"
+    )
+    max_accel: float = Field(2.0, gt=0, le=10, description="a_max [m/s²]")
+    lane_heading_deg: float | None = Field(
+        None, description="lane direction, degrees from east CCW; default: longest edge"
+    )
+    headland: float = Field(0.0, ge=0, description="inset of lanes from the boundary [m]")
+    spray_off_buffer: float = Field(
+        0.5, ge=0, description="pump off this far beyond obstacle and hole footprints [m]"
+    )
+    spray_track_tolerance: float | None = Field(
+        None, gt=0, description="pump off beyond this cross-track error [m]; default r/2"
+    )
+    min_spray_on: float = Field(0.5, ge=0, description="shortest pump-on interval [s]")
+    dt: float = Field(0.1, gt=0, le=1.0, description="sample step of the trajectories [s]")
+    apf_preset: Literal["default", "paper"] = "default"
+    apf: ApfParams = Field(default_factory=ApfParams)
+
+    @property
+    def swath(self) -> float:
+        """Swath width: twice the spray radius at spray height (DESIGN §4)."""
+        return 2.0 * self.spray_radius
+
+    @property
+    def v_max(self) -> float:
+        return self.max_speed if self.max_speed is not None else 1.2 * self.speed
+
+
+class Samples(BaseModel):
+    """Column-wise samples of one drone's trajectory."""
+
+    t: list[float]
+    x: list[float]
+    y: list[float]
+    z: list[float]
+    vx: list[float]
+    vy: list[float]
+    vz: list[float]
+    ax: list[float]
+    ay: list[float]
+    az: list[float]
+    yaw: list[float]
+    spray: list[bool]
+    lon: list[float]
+    lat: list[float]
+
+
+class DronePlan(BaseModel):
+    """One drone's share of the plan."""
+
+    index: int
+    role: Literal["leader", "follower"]
+    offset: tuple[float, float] = Field(
+        description="slot in the leader's heading frame: (forward, left) [m]"
+    )
+    samples: Samples
+    spray_segments: list[tuple[float, float]] = Field(
+        description="(t_on, t_off) intervals with the pump on [s]"
+    )
+
+    def trajectory(self) -> Trajectory:
+        """The samples as numpy arrays."""
+        s = self.samples
+        return Trajectory(
+            t=np.asarray(s.t, dtype=float),
+            position=np.column_stack([s.x, s.y, s.z]).astype(float),
+            velocity=np.column_stack([s.vx, s.vy, s.vz]).astype(float),
+            acceleration=np.column_stack([s.ax, s.ay, s.az]).astype(float),
+            yaw=np.asarray(s.yaw, dtype=float),
+            spray=np.asarray(s.spray, dtype=bool),
+        )
+
+
+class Lane(BaseModel):
+    """One band of the formation: the leader's line from ``start`` to ``end`` (ENU m)."""
+
+    index: int
+    cell: int
+    start: tuple[float, float]
+    end: tuple[float, float]
+
+
+class PlanMetrics(BaseModel):
+    """Figures of the plan itself (what flying it perfectly would give)."""
+
+    path_length_m: list[float]
+    max_curvature_per_m: float
+    total_heading_change_rad: float
+    min_obstacle_clearance_m: float
+    min_separation_m: float
+    spray_phase_time_s: float
+    predicted_operation_time_s: float
+    sprayable_area_m2: float
+    headland_area_m2: float
+    lane_count: int
+    cell_count: int
+    turn_count: int
+    planning_time_s: float
+
+
+class Plan(BaseModel):
+    """A complete plan for one field and one fleet."""
+
+    version: int = PLAN_VERSION
+    created_utc: str = Field(default_factory=lambda: datetime.now(UTC).isoformat())
+    field_name: str = ""
+    origin: Origin
+    boundary: dict = Field(description="the field as a GeoJSON Polygon/MultiPolygon (lon/lat)")
+    params: PlanParams
+    lanes: list[Lane]
+    drones: list[DronePlan]
+    metrics: PlanMetrics
+
+    def trajectories(self) -> list[Trajectory]:
+        """Every drone's trajectory, in drone order (index 0 is the leader)."""
+        return [d.trajectory() for d in self.drones]

@@ -1,0 +1,663 @@
+"""Field + fleet → plan: lanes, route, speed profile, formation slots, APF, spray, metrics.
+
+Pipeline (pure; no I/O):
+
+1. Lanes for the formation's band (``gcs.planning.lanes``).
+2. Route of the band centre: lanes joined by semicircles of radius ``B/2`` between lanes of one
+   cell, straight transits between cells, resampled every ``ds`` metres of arc length.
+3. Speed profile along the route: ``v ≤ speed`` and ``v ≤ √(a_n/κ)``, accelerations
+   ``a_t``, ``a_n ≤ a_max/√2`` so ``|a| ≤ a_max``; the forward/backward passes
+   ``v²ᵢ₊₁ ≤ v²ᵢ + 2a_t·ds`` are solved in closed form on the uniform grid as running minima
+   (``v²ᵢ = 2a_t·ds·i + minⱼ≤ᵢ(limⱼ − 2a_t·ds·j)``), so no Python loop over route points.
+4. Formation slots: route reference + lane-frame offsets (``gcs.planning.formation``).
+5. APF (``gcs.planning.apf``) only where it can act: a window opens when any slot comes within
+   an obstacle's zone (or inside the braking envelope) and closes when every drone is back on
+   its slot. Outside windows the APF's output *is* the slot (zero error, feed-forward velocity,
+   no force), so the windowing is exact, not an approximation, and planning stays fast.
+6. Spray on for drone i at a sample iff: its reference has reached a lane and not the next one,
+   it is inside that lane's ``x'`` span, within the track tolerance of its own line, moving
+   along the lane direction, and inside the sprayable region (field minus holes minus obstacle
+   footprints, each grown by the spray-off buffer). Pump-on runs shorter than ``min_spray_on``
+   are dropped (a pump cannot usefully pulse that fast).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from gcs.planning.apf import ApfConfig, Obstacles, new_state, step
+from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
+from gcs.planning.formation import band_width, formation_offsets, swath_width
+from gcs.planning.lanes import LanePlan, plan_lanes
+from gcs.planning.plan import (
+    ApfParams,
+    DronePlan,
+    Lane,
+    Origin,
+    Plan,
+    PlanMetrics,
+    PlanParams,
+    Samples,
+)
+
+ROUTE_DS = 0.25  # m between route samples
+APF_SUBSTEPS = 2  # APF integration steps per output sample
+CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
+CONVERGED_VEL = 0.02  # m/s … and this velocity error
+TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
+LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
+
+# The paper's simulation values (its Table 1); everything else keeps our defaults.
+PAPER_APF = {"rho0": 0.5, "formation_radius": 15.0, "clearance": 0.3}
+
+
+class PlanningError(RuntimeError):
+    """The planner could not produce a safe plan; the message says what failed where."""
+
+
+@dataclass(frozen=True)
+class Route:
+    """The band centre's path, sampled every ROUTE_DS metres."""
+
+    xy: np.ndarray  # (S, 2)
+    s: np.ndarray  # (S,)
+    tangent: np.ndarray  # (S, 2)
+    curvature: np.ndarray  # (S,) 1/m (unsigned)
+    lane: np.ndarray  # (S,) lane index, −1 on connectors
+    turns: int
+
+
+def effective_apf(params: PlanParams) -> ApfParams:
+    """The APF gains in force: the preset's values over the given ones."""
+    if params.apf_preset == "paper":
+        return params.apf.model_copy(update=PAPER_APF)
+    return params.apf
+
+
+def _line(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n = max(1, math.ceil(float(np.hypot(*(b - a))) / ROUTE_DS))
+    return a + np.linspace(0.0, 1.0, n + 1)[:, None] * (b - a)
+
+
+def _semicircle(end: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Arc from ``end`` to ``start`` bulging along ``direction`` (unit)."""
+    centre = 0.5 * (end + start)
+    r = 0.5 * float(np.hypot(*(start - end)))
+    a = (end - centre) / max(r, 1e-9)
+    n = max(4, math.ceil(math.pi * r / ROUTE_DS))
+    phi = np.linspace(0.0, math.pi, n + 1)[:, None]
+    return centre + r * (np.cos(phi) * a + np.sin(phi) * direction)
+
+
+def build_route(lanes: LanePlan) -> Route:
+    """Join the lanes into one path and resample it uniformly in arc length."""
+    pieces: list[np.ndarray] = []
+    tags: list[np.ndarray] = []
+    turns = 0
+    seq = lanes.lanes
+    for j, lane in enumerate(seq):
+        a, b = np.array(lane.start), np.array(lane.end)
+        pts = _line(a, b)
+        pieces.append(pts)
+        tags.append(np.full(len(pts), j))
+        if j + 1 < len(seq):
+            nxt = seq[j + 1]
+            s2 = np.array(nxt.start)
+            u = (b - a) / max(float(np.hypot(*(b - a))), 1e-9)
+            if nxt.cell == lane.cell and abs(nxt.band - lane.band) == 1:
+                conn = _semicircle(b, s2, u)
+            else:
+                conn = _line(b, s2)
+            turns += 1
+            pieces.append(conn[1:-1])
+            tags.append(np.full(len(conn) - 2, -1))
+    raw = np.concatenate(pieces)
+    tag = np.concatenate(tags)
+    seg = np.hypot(*np.diff(raw, axis=0).T)
+    keep = np.concatenate([[True], seg > 1e-9])
+    raw, tag = raw[keep], tag[keep]
+    s_raw = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(raw, axis=0).T))])
+    total = float(s_raw[-1])
+    n = max(2, math.ceil(total / ROUTE_DS) + 1)
+    s = np.linspace(0.0, total, n)
+    xy = np.column_stack([np.interp(s, s_raw, raw[:, 0]), np.interp(s, s_raw, raw[:, 1])])
+    # A resampled point belongs to a lane if both raw neighbours do.
+    idx = np.clip(np.searchsorted(s_raw, s, side="right") - 1, 0, len(s_raw) - 2)
+    lane = np.where(tag[idx] == tag[idx + 1], tag[idx], -1)
+    lane[-1] = tag[-1]
+    d = np.gradient(xy, axis=0)
+    tangent = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    ds = s[1] - s[0] if n > 1 else 1.0
+    curvature = np.abs(np.gradient(heading)) / ds
+    return Route(xy=xy, s=s, tangent=tangent, curvature=curvature, lane=lane, turns=turns)
+
+
+def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
+    """Fastest speed along the route within v_max, a_t and a_n (both ≤ a_max/√2)."""
+    a_part = a_max / math.sqrt(2.0)
+    lim = np.minimum(v_max, np.sqrt(a_part / np.maximum(route.curvature, 1e-9))) ** 2
+    lim[0] = lim[-1] = 0.0
+    ds = route.s[1] - route.s[0]
+    i = np.arange(len(lim))
+    ramp = 2.0 * a_part * ds * i
+    fwd = ramp + np.minimum.accumulate(lim - ramp)
+    bwd = (ramp + np.minimum.accumulate(lim[::-1] - ramp))[::-1]
+    return np.sqrt(np.maximum(np.minimum(fwd, bwd), 0.0))
+
+
+def build_obstacles(field: Field, clearance: float) -> Obstacles:
+    """The field's obstacles grown by the clearance, in the APF's arrays."""
+    centres, radii = field.circles()
+    edges = []
+    for o in field.obstacles:
+        if isinstance(o, PolygonObstacle):
+            ring = np.asarray(o.polygon.exterior.coords)
+            edges.append(np.stack([ring[:-1], ring[1:]], axis=1))
+    return Obstacles(
+        centers=centres, radii=radii + clearance, poly_edges=tuple(edges), poly_clearance=clearance
+    )
+
+
+def apf_config(params: PlanParams) -> ApfConfig:
+    """The APF configuration for a plan's parameters (preset applied)."""
+    apf = effective_apf(params)
+    return ApfConfig(
+        a1=apf.a1,
+        a2=apf.a2,
+        formation_radius=apf.formation_radius,
+        b=apf.b,
+        rho0=apf.rho0,
+        mu=apf.mu,
+        loop_floor=apf.loop_floor,
+        separation=apf.separation,
+        separation_rho=apf.separation_rho,
+        b_sep=apf.b_sep,
+        gain=1.0 / apf.formation_mass,
+        v_max=params.v_max,
+        a_max=params.max_accel,
+    )
+
+
+@dataclass(frozen=True)
+class Flight:
+    """The formation in time at the output step: reference, slots and APF-flown drones."""
+
+    t: np.ndarray  # (K,)
+    s: np.ndarray  # (K,) route arc length of the reference
+    ref_xy: np.ndarray  # (K, 2)
+    lane: np.ndarray  # (K,) last lane the reference reached, −1 before the first
+    slots: np.ndarray  # (K, N, 2)
+    pos: np.ndarray  # (K, N, 2)
+    vel: np.ndarray  # (K, N, 2)
+    acc: np.ndarray  # (K, N, 2)
+
+
+def _route_at(route: Route, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, unit tangent and lane tag of the route at arc lengths ``s``."""
+    ds = route.s[1] - route.s[0]
+    f = np.clip(np.asarray(s, float) / ds, 0.0, len(route.s) - 1.0)
+    i = np.minimum(f.astype(int), len(route.s) - 2)
+    w = (f - i)[..., None]
+    xy = route.xy[i] * (1 - w) + route.xy[i + 1] * w
+    return xy, route.tangent[i], route.lane[i]
+
+
+@dataclass(frozen=True)
+class SlotReach:
+    """Where along the route each slot meets obstacles (precomputed once per plan)."""
+
+    windows: list[tuple[float, float]]  # arc-length intervals where the APF can act
+    next_free: np.ndarray  # (S, N) route index of the slot's next point outside every obstacle
+
+
+def slot_reach(
+    route: Route, v: np.ndarray, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig
+) -> SlotReach:
+    """APF windows and, per drone, the next route point whose slot is clear of obstacles.
+
+    A window covers the route where some slot is within reach of an obstacle: its repulsive
+    zone (with margin) or its braking envelope. Outside every window the APF leaves every drone
+    exactly on its slot. A slot is *blocked* where it lies inside an obstacle grown by the
+    clearance; a drone's goal is then the first clear point of its own lane ahead, so it
+    works round the obstacle toward where its lane re-emerges instead of at a point it can
+    never reach.
+    """
+    s_count, n = len(route.s), slot_off.shape[0]
+    idx = np.arange(s_count)
+    if obs.count == 0:
+        return SlotReach(windows=[], next_free=np.repeat(idx[:, None], n, axis=1))
+    pts = route.xy[:, None, :] + slot_off[None]
+    d, nrm, _ = obs.distances(pts.reshape(-1, 2))
+    vel = np.repeat((v[:, None] * route.tangent)[:, None, :], n, axis=1).reshape(-1, 2)
+    toward = -np.einsum("pmk,pk->pm", nrm, vel)
+    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * np.maximum(d - 0.05, 0.0))
+    near = (d < cfg.rho0 * 1.3) | (toward > 0.9 * allowed)
+    hit = near.any(axis=1).reshape(s_count, n).any(axis=1)
+    blocked = (d < 0.0).any(axis=1).reshape(s_count, n)
+    free_idx = np.where(blocked, s_count - 1, idx[:, None])
+    next_free = np.minimum.accumulate(free_idx[::-1], axis=0)[::-1]
+
+    edges = np.diff(np.concatenate([[0], hit.astype(np.int8), [0]]))
+    on, off = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    margin = 1.0
+    windows: list[tuple[float, float]] = []
+    for a, b in zip(on, off, strict=True):
+        sa = max(route.s[a] - margin, 0.0)
+        sb = min(route.s[min(b, s_count - 1)] + margin, route.s[-1])
+        if windows and sa <= windows[-1][1]:
+            windows[-1] = (windows[-1][0], sb)
+        else:
+            windows.append((sa, sb))
+    return SlotReach(windows=windows, next_free=next_free)
+
+
+def fly_formation(
+    route: Route,
+    v: np.ndarray,
+    slot_off: np.ndarray,
+    obs: Obstacles,
+    cfg: ApfConfig,
+    dt: float,
+    outward: np.ndarray,
+    max_lag: float = 3.0,
+    free_lag: float = 0.5,
+) -> Flight:
+    """Fly the formation along the route: analytic where nothing acts, APF where it does.
+
+    In an APF window the reference no longer runs on the fixed profile: its speed is scaled by
+    ``g = clip((max_lag − lag)/(max_lag − free_lag), 0, 1)`` with ``lag`` the worst along-track
+    lag of any drone behind its slot, and changes by at most ``a_max/√2`` per second. The
+    formation thus waits for a drone working its way round an obstacle instead of leaving it
+    to chase its slot across the field. A window closes once every drone is back on its slot
+    and the reference is back on the profile; the rest of the timeline shifts by the delay.
+    """
+    n = slot_off.shape[0]
+    a_t = cfg.a_max / math.sqrt(2.0)
+    ds = route.s[1] - route.s[0]
+    dtau = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
+    tau = np.concatenate([[0.0], np.cumsum(dtau)])  # profile time at each route sample
+    s_end = float(route.s[-1])
+    reach = slot_reach(route, v, slot_off, obs, cfg)
+
+    # A blocked drone aims a run-out beyond where its lane leaves the obstacle, so it rejoins
+    # its lane at a shallow angle; its goal never moves backwards (goal_idx is monotone), so
+    # it waits there for its slot instead of turning back to meet it.
+    runout = math.ceil((cfg.rho0 + cfg.v_max**2 / (4.0 * cfg.a_max)) / ds)
+    goal_idx = np.zeros(n, dtype=int)
+
+    def goals(s: float, sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Each drone's goal and goal velocity at reference ``s``; the tangent; blocked mask."""
+        nonlocal goal_idx
+        xy, tan, _ = _route_at(route, s)
+        k = min(int(s / ds), len(route.s) - 1)
+        nxt = reach.next_free[k]
+        want = np.where(nxt > k, np.minimum(nxt + runout, len(route.s) - 1), k)
+        goal_idx = np.maximum(goal_idx, want)
+        blocked = goal_idx > k
+        goal = np.where(blocked[:, None], route.xy[goal_idx] + slot_off, xy + slot_off)
+        gvel = np.where(blocked[:, None], 0.0, sdot * tan)
+        return goal, gvel, tan, blocked
+
+    ts: list[np.ndarray] = []
+    ss: list[np.ndarray] = []
+    sdots: list[np.ndarray] = []
+    poss: list[np.ndarray] = []
+    vels: list[np.ndarray] = []
+    accs: list[np.ndarray] = []
+    t_next = 0.0  # time of the next output sample
+    offset = 0.0  # delay accumulated in windows: t = τ(s) + offset outside them
+
+    def analytic(until_s: float) -> None:
+        nonlocal t_next
+        t_stop = float(np.interp(until_s, route.s, tau)) + offset
+        times = np.arange(t_next, t_stop + 1e-9, dt)
+        if len(times) == 0:
+            return
+        s = np.interp(times - offset, tau, route.s)
+        xy, tan, _ = _route_at(route, s)
+        sp = np.interp(s, route.s, v)
+        ts.append(times)
+        ss.append(s)
+        sdots.append(sp)
+        poss.append(xy[:, None, :] + slot_off[None])
+        vel = np.repeat((sp[:, None] * tan)[:, None, :], n, axis=1)
+        vels.append(vel)
+        accs.append(np.full_like(vel, np.nan))  # filled from the velocity below
+        t_next = float(times[-1]) + dt
+
+    sub = dt / APF_SUBSTEPS
+    for s_a, s_b in reach.windows:
+        if ss and ss[-1][-1] >= s_a:
+            s_a = float(ss[-1][-1])
+        analytic(s_a)
+        s = float(np.interp(t_next - offset, tau, route.s))
+        sdot = float(np.interp(s, route.s, v))
+        xy, tan, _ = _route_at(route, s)
+        state = new_state(xy + slot_off, np.repeat((sdot * tan)[None], n, axis=0), obs.count)
+        goal_idx[:] = 0
+        w_t, w_s, w_sd, w_p, w_v, w_a = [], [], [], [], [], []
+        limit = t_next + 600.0
+        while True:
+            acc = np.zeros((n, 2))
+            for _ in range(APF_SUBSTEPS):
+                # Explicit Euler on (s, drones): goals at the start of the substep, then both
+                # advance, so a drone on its slot stays exactly on it.
+                goal, gvel, tan, blocked = goals(s, sdot)
+                acc += step(state, goal, gvel, obs, cfg, sub, outward)
+                # Drones detouring round a blocked slot do not hold the formation back.
+                lags = np.where(blocked, -np.inf, (goal - state.p) @ tan + sdot * sub)
+                lag = float(lags.max())
+                g = min(max((max_lag - lag) / (max_lag - free_lag), 0.0), 1.0)
+                profile = float(np.interp(s, route.s, v))
+                sdot = min(max(profile * g, sdot - a_t * sub), sdot + a_t * sub, profile)
+                s = min(s + sdot * sub, s_end)
+            w_t.append(t_next)
+            w_s.append(s)
+            w_sd.append(sdot)
+            w_p.append(state.p.copy())
+            w_v.append(state.v.copy())
+            w_a.append(acc / APF_SUBSTEPS)
+            t_next += dt
+            xy, tan, _ = _route_at(route, s)
+            on_slot = np.all(np.linalg.norm(state.p - (xy + slot_off), axis=1) < CONVERGED_POS)
+            vel_ok = np.all(np.linalg.norm(state.v - sdot * tan, axis=1) < CONVERGED_VEL)
+            profile = float(np.interp(s, route.s, v))
+            if s >= s_b and on_slot and vel_ok and abs(sdot - profile) < 1e-3:
+                offset = t_next - dt - float(np.interp(s, route.s, tau))
+                w_p[-1] = xy + slot_off
+                w_v[-1] = np.repeat((sdot * tan)[None], n, axis=0)
+                break
+            if t_next > limit:
+                err = PlanningError(
+                    f"the formation is stuck near s = {s:.1f} m of the route "
+                    f"(at {xy[0]:.1f}, {xy[1]:.1f}): a drone cannot get round an obstacle"
+                )
+                err.partial = np.array(w_p)  # DEBUG
+                raise err
+        ts.append(np.array(w_t))
+        ss.append(np.array(w_s))
+        sdots.append(np.array(w_sd))
+        poss.append(np.array(w_p))
+        vels.append(np.array(w_v))
+        accs.append(np.array(w_a))
+    if not ss or ss[-1][-1] < s_end - 1e-9:
+        analytic(s_end)
+    t = np.concatenate(ts)
+    s = np.concatenate(ss)
+    pos = np.concatenate(poss)
+    vel = np.concatenate(vels)
+    acc = np.concatenate(accs)
+    analytic_acc = np.gradient(vel, dt, axis=0)
+    acc = np.where(np.isnan(acc), analytic_acc, acc)
+    ref_xy, _, lane_at = _route_at(route, s)
+    idx = np.where(lane_at >= 0, np.arange(len(t)), -1)
+    last = np.maximum.accumulate(idx)
+    lane = np.where(last >= 0, lane_at[np.maximum(last, 0)], -1)
+    slots = ref_xy[:, None, :] + slot_off[None]
+    return Flight(t=t, s=s, ref_xy=ref_xy, lane=lane, slots=slots, pos=pos, vel=vel, acc=acc)
+
+
+def spray_flags(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    ref_lane: np.ndarray,
+    lanes: LanePlan,
+    lateral: np.ndarray,
+    sprayable: shapely.Geometry,
+    tolerance: float,
+    radius: float,
+) -> np.ndarray:
+    """(K, N) pump state by the rule in the module docstring.
+
+    A drone whose swath lies (all but 10 % of a radius) inside a strip another band sprays
+    keeps its pump off there.
+    """
+    k, n, _ = pos.shape
+    if not lanes.lanes:
+        return np.zeros((k, n), bool)
+    lane_xy = lanes.to_lane_frame(pos)  # (K, N, 2)
+    starts = lanes.to_lane_frame(np.array([ln.start for ln in lanes.lanes]))
+    ends = lanes.to_lane_frame(np.array([ln.end for ln in lanes.lanes]))
+    spans = np.array([ln.spray_span for ln in lanes.lanes])
+    fresh = np.array([ln.fresh for ln in lanes.lanes])
+    j = np.maximum(ref_lane, 0)
+    on_lane = ref_lane >= 0
+    centre_y = starts[j, 1]  # (K,)
+    direction = np.sign(ends[j, 0] - starts[j, 0])  # (K,) ±1 in x'
+    x, y = lane_xy[..., 0], lane_xy[..., 1]
+    vx_lane = lanes.to_lane_frame(vel)[..., 0]
+    speed = np.linalg.norm(vel, axis=-1)
+    line = centre_y[:, None] + lateral[None, :]  # (K, N) y' of each drone's own lane line
+    ok = (
+        on_lane[:, None]
+        & (x >= spans[j, 0][:, None] - 1e-6)
+        & (x <= spans[j, 1][:, None] + 1e-6)
+        & (np.abs(y - line) <= tolerance)
+        & (
+            np.minimum(line + radius, fresh[j, 1][:, None])
+            - np.maximum(line - radius, fresh[j, 0][:, None])
+            > 0.1 * radius
+        )
+        & (vx_lane * direction[:, None] >= 0.9 * speed)
+        & (speed > 0.2)
+    )
+    if ok.any():
+        inside = shapely.contains_xy(sprayable, pos[..., 0].ravel(), pos[..., 1].ravel())
+        ok &= inside.reshape(k, n)
+    return ok
+
+
+def drop_short_runs(flags: np.ndarray, min_samples: int) -> np.ndarray:
+    """Remove on-runs shorter than ``min_samples`` from each column of ``flags``."""
+    out = flags.copy()
+    if min_samples <= 1:
+        return out
+    for col in range(flags.shape[1]):
+        f = flags[:, col].astype(np.int8)
+        edges = np.diff(np.concatenate([[0], f, [0]]))
+        on, off = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+        for a, b in zip(on, off, strict=True):
+            if b - a < min_samples:
+                out[a:b, col] = False
+    return out
+
+
+def segments(t: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
+    """(t_on, t_off) intervals of one drone's pump."""
+    f = flags.astype(np.int8)
+    edges = np.diff(np.concatenate([[0], f, [0]]))
+    on, off = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [(float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in zip(on, off, strict=True)]
+
+
+def sprayable_region(field: Field, buffer: float) -> shapely.Geometry:
+    """Where the pump may run: field minus holes and obstacle footprints grown by ``buffer``."""
+    region = field.boundary
+    holes = [shapely.Polygon(r) for p in _polys(field.boundary) for r in p.interiors]
+    blocked = [o.footprint for o in field.obstacles] + holes
+    if blocked:
+        region = field.boundary.difference(shapely.union_all(blocked).buffer(buffer))
+    shapely.prepare(region)
+    return region
+
+
+def _polys(geom: shapely.Geometry) -> list[shapely.Polygon]:
+    return list(getattr(geom, "geoms", [geom]))
+
+
+def obstacle_clearance(field: Field, pos: np.ndarray) -> np.ndarray:
+    """Distance [m] from each point (…, 2) to the nearest obstacle footprint (inf if none)."""
+    flat = pos.reshape(-1, 2)
+    best = np.full(len(flat), np.inf)
+    for o in field.obstacles:
+        if isinstance(o, CircleObstacle):
+            d = np.linalg.norm(flat - np.asarray(o.center), axis=1) - o.radius
+        else:
+            d = shapely.distance(o.polygon, shapely.points(flat))
+        best = np.minimum(best, d)
+    return best.reshape(pos.shape[:-1])
+
+
+def min_separation(pos: np.ndarray) -> float:
+    """Smallest distance between any two drones at the same sample."""
+    n = pos.shape[1]
+    if n < 2:
+        return math.inf
+    rel = pos[:, :, None, :] - pos[:, None, :, :]
+    d = np.linalg.norm(rel, axis=-1)
+    iu = np.triu_indices(n, 1)
+    return float(d[:, iu[0], iu[1]].min())
+
+
+def curvature_metrics(vel: np.ndarray, acc: np.ndarray, moving: float) -> tuple[float, float]:
+    """Max curvature |v×a|/|v|³ [1/m] and mean per drone total heading change [rad]."""
+    speed = np.linalg.norm(vel, axis=-1)
+    cross = np.abs(vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0])
+    mv = speed > moving
+    kappa = np.where(mv, cross / np.maximum(speed, 1e-9) ** 3, 0.0)
+    heading = np.arctan2(vel[..., 1], vel[..., 0])
+    total = 0.0
+    for i in range(vel.shape[1]):
+        h = heading[mv[:, i], i]
+        if len(h) > 1:
+            total += float(np.abs(np.diff(np.unwrap(h))).sum())
+    return float(kappa.max(initial=0.0)), total / vel.shape[1]
+
+
+def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
+    """Plan ``field`` for the fleet in ``params``; raises PlanningError if unsafe."""
+    from gcs.geo import LocalFrame  # the only projection the planner needs, at the very end
+
+    t0 = time.perf_counter()
+    params = params or PlanParams()
+    apf = effective_apf(params)
+    swath = swath_width(params.spray_radius)
+    offsets = formation_offsets(params.drones, swath)
+    heading = None if params.lane_heading_deg is None else math.radians(params.lane_heading_deg)
+    lanes = plan_lanes(field.boundary, band_width(params.drones, swath), heading, params.headland)
+    if not lanes.lanes:
+        raise PlanningError("the field yields no lanes for this formation")
+    route = build_route(lanes)
+    v = speed_profile(route, params.speed, params.max_accel)
+    c, s = math.cos(lanes.heading), math.sin(lanes.heading)
+    fwd, left = np.array([c, s]), np.array([-s, c])
+    slot_off = offsets[:, 0:1] * fwd + offsets[:, 1:2] * left  # (N, 2) ENU
+    outward = np.sign(offsets[:, 1])[:, None] * left
+    obs = build_obstacles(field, apf.clearance)
+    flight = fly_formation(route, v, slot_off, obs, apf_config(params), params.dt, outward)
+    t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
+
+    tol = params.spray_track_tolerance or params.spray_radius / 2
+    sprayable = sprayable_region(field, params.spray_off_buffer)
+    flags = spray_flags(
+        pos, vel, flight.lane, lanes, offsets[:, 1], sprayable, tol, params.spray_radius
+    )
+    flags = drop_short_runs(flags, math.ceil(params.min_spray_on / params.dt))
+
+    point_clearance = obstacle_clearance(field, pos)  # (K, N)
+    clearance = float(point_clearance.min())
+    separation = min_separation(pos)
+    if clearance < apf.clearance - 0.05:
+        k, i = np.unravel_index(int(np.argmin(point_clearance)), point_clearance.shape)
+        raise PlanningError(
+            f"drone {i} passes {clearance:.2f} m from an obstacle at t={t[k]:.1f} s "
+            f"(clearance {apf.clearance} m required)"
+        )
+    if params.drones > 1 and separation < apf.separation - 0.05:
+        raise PlanningError(
+            f"drones come {separation:.2f} m apart (separation {apf.separation} m required)"
+        )
+
+    kappa, heading_change = curvature_metrics(vel, acc, moving=0.5)
+    path_len = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)
+    start_xy, end_xy = pos[0].mean(axis=0), pos[-1].mean(axis=0)
+    h = params.spray_height
+    predicted = (
+        h / TAKEOFF_SPEED
+        + float(np.hypot(*start_xy)) / params.speed
+        + float(t[-1])
+        + float(np.hypot(*end_xy)) / params.speed
+        + h / LAND_SPEED
+    )
+
+    frame = LocalFrame(*field.origin)
+    drones = []
+    z = np.full(len(t), h)
+    zeros = np.zeros(len(t))
+    for i in range(params.drones):
+        lon, lat = frame.to_lonlat(pos[:, i, 0], pos[:, i, 1])
+        yaw = _yaw(vel[:, i])
+        drones.append(
+            DronePlan(
+                index=i,
+                role="leader" if i == 0 else "follower",
+                offset=(float(offsets[i, 0]), float(offsets[i, 1])),
+                samples=Samples(
+                    t=_r(t, 3),
+                    x=_r(pos[:, i, 0], 4),
+                    y=_r(pos[:, i, 1], 4),
+                    z=_r(z, 3),
+                    vx=_r(vel[:, i, 0], 4),
+                    vy=_r(vel[:, i, 1], 4),
+                    vz=_r(zeros, 1),
+                    ax=_r(acc[:, i, 0], 4),
+                    ay=_r(acc[:, i, 1], 4),
+                    az=_r(zeros, 1),
+                    yaw=_r(yaw, 4),
+                    spray=flags[:, i].tolist(),
+                    lon=_r(lon, 8),
+                    lat=_r(lat, 8),
+                ),
+                spray_segments=segments(t, flags[:, i]),
+            )
+        )
+    metrics = PlanMetrics(
+        path_length_m=[round(float(x), 2) for x in path_len],
+        max_curvature_per_m=round(kappa, 4),
+        total_heading_change_rad=round(heading_change, 3),
+        min_obstacle_clearance_m=round(clearance, 3) if math.isfinite(clearance) else 1e9,
+        min_separation_m=round(separation, 3) if math.isfinite(separation) else 1e9,
+        spray_phase_time_s=round(float(t[-1]), 2),
+        predicted_operation_time_s=round(predicted, 1),
+        sprayable_area_m2=round(float(field.sprayable().area), 1),
+        headland_area_m2=round(lanes.headland_area, 1),
+        lane_count=len(lanes.lanes),
+        cell_count=lanes.cell_count,
+        turn_count=route.turns,
+        planning_time_s=round(time.perf_counter() - t0, 4),
+    )
+    return Plan(
+        field_name=field.name,
+        origin=Origin(lon=field.origin[0], lat=field.origin[1]),
+        boundary=shapely.geometry.mapping(frame.geometry_to_lonlat(field.boundary)),
+        params=params,
+        lanes=[
+            Lane(index=ln.index, cell=ln.cell, start=ln.start, end=ln.end) for ln in lanes.lanes
+        ],
+        drones=drones,
+        metrics=metrics,
+    )
+
+
+def _yaw(vel: np.ndarray) -> np.ndarray:
+    """ENU yaw along the velocity; held through stops (no spin at zero speed)."""
+    speed = np.linalg.norm(vel, axis=1)
+    raw = np.arctan2(vel[:, 1], vel[:, 0])
+    moving = speed > 0.3
+    if not moving.any():
+        return np.zeros(len(vel))
+    idx = np.where(moving, np.arange(len(vel)), -1)
+    idx = np.maximum.accumulate(idx)
+    first = int(np.argmax(moving))
+    idx[idx < 0] = first
+    return raw[idx]
+
+
+def _r(a: np.ndarray, nd: int) -> list[float]:
+    return np.round(np.asarray(a, dtype=float), nd).tolist()

@@ -1,0 +1,75 @@
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely import affinity
+from shapely.geometry import Polygon, box
+
+from gcs.planning.field import FieldError
+from gcs.planning.lanes import longest_edge_heading, plan_lanes
+
+
+def lane_lines(plan):
+    return [shapely.LineString([ln.start, ln.end]) for ln in plan.lanes]
+
+
+def test_paper_rectangle_gives_six_alternating_lanes_along_x() -> None:
+    plan = plan_lanes(box(0, 0, 150, 90), 15.0)
+    assert plan.heading == pytest.approx(0.0)
+    assert len(plan.lanes) == 6 and plan.cell_count == 1
+    ys = [ln.start[1] for ln in plan.lanes]
+    assert ys == pytest.approx([7.5, 22.5, 37.5, 52.5, 67.5, 82.5])
+    dirs = [np.sign(ln.end[0] - ln.start[0]) for ln in plan.lanes]
+    assert dirs == [1, -1, 1, -1, 1, -1]
+    for ln in plan.lanes:
+        assert sorted([ln.start[0], ln.end[0]]) == pytest.approx([0.0, 150.0])
+
+
+def test_rotated_field_lanes_follow_its_longest_edge() -> None:
+    rect = affinity.rotate(box(0, 0, 150, 90), 30, origin=(0, 0))
+    assert math.degrees(longest_edge_heading(rect)) == pytest.approx(30.0)
+    plan = plan_lanes(rect, 15.0)
+    assert len(plan.lanes) == 6
+    for line in lane_lines(plan):
+        assert math.degrees(
+            math.atan2(line.coords[1][1] - line.coords[0][1], line.coords[1][0] - line.coords[0][0])
+        ) % 180 == pytest.approx(30.0)
+        assert rect.buffer(1e-6).contains(line)
+
+
+def test_given_heading_is_used() -> None:
+    plan = plan_lanes(box(0, 0, 150, 90), 15.0, heading=math.pi / 2)
+    assert len(plan.lanes) == 10  # 150 m across in bands of 15 m
+
+
+def test_u_shaped_field_is_decomposed_so_no_lane_crosses_the_gap() -> None:
+    u = Polygon([(0, 0), (120, 0), (120, 90), (80, 90), (80, 30), (40, 30), (40, 90), (0, 90)])
+    plan = plan_lanes(u, 15.0)
+    assert plan.cell_count >= 3  # the base and the two arms
+    arm_lanes = [ln for ln in plan.lanes if ln.start[1] - 7.5 >= 30.0]
+    assert arm_lanes
+    for ln in arm_lanes:
+        x0, x1 = ln.spray_span
+        assert x1 <= 40.0 + 1e-6 or x0 >= 80.0 - 1e-6, ln
+    # Boustrophedon inside a cell: neighbours in one cell alternate direction.
+    for a, b in zip(plan.lanes, plan.lanes[1:], strict=False):
+        if a.cell == b.cell:
+            assert np.sign(a.end[0] - a.start[0]) == -np.sign(b.end[0] - b.start[0])
+
+
+def test_every_part_of_a_concave_field_is_in_some_lane_band() -> None:
+    u = Polygon([(0, 0), (120, 0), (120, 90), (80, 90), (80, 30), (40, 30), (40, 90), (0, 90)])
+    plan = plan_lanes(u, 15.0)
+    bands = shapely.union_all(
+        [
+            box(ln.spray_span[0], ln.start[1] - 7.5, ln.spray_span[1], ln.start[1] + 7.5)
+            for ln in plan.lanes
+        ]
+    )
+    assert u.difference(bands).area < 1e-6
+
+
+def test_headland_that_eats_the_field_is_an_error() -> None:
+    with pytest.raises(FieldError, match="headland"):
+        plan_lanes(box(0, 0, 10, 10), 15.0, headland=6.0)

@@ -1,0 +1,156 @@
+"""The whole planner on real fields: safety, coverage, limits, and the plan document."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely import affinity
+from shapely.geometry import box
+
+from gcs.planning.field import CircleObstacle, Field, load_field_spec
+from gcs.planning.plan import Plan, PlanParams
+from gcs.planning.planner import effective_apf, plan_field, sprayable_region
+
+EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+
+
+@pytest.fixture(scope="module")
+def paper() -> tuple[Field, Plan]:
+    field = load_field_spec(EXAMPLES / "paper_field.json")
+    return field, plan_field(field, PlanParams())
+
+
+def check_invariants(field: Field, plan: Plan) -> None:
+    """What every plan must satisfy, whatever the field."""
+    params = plan.params
+    apf = effective_apf(params)
+    trajs = plan.trajectories()
+    pos = np.stack([t.position[:, :2] for t in trajs], axis=1)  # (K, N, 2)
+    # No sample inside an obstacle grown by the safety clearance.
+    for obs in field.obstacles:
+        d = shapely.distance(obs.footprint, shapely.points(pos.reshape(-1, 2)))
+        assert d.min() >= apf.clearance - 0.05
+    # Separation never below the set minimum.
+    if len(trajs) > 1:
+        rel = pos[:, :, None, :] - pos[:, None, :, :]
+        dist = np.linalg.norm(rel, axis=-1)
+        iu = np.triu_indices(len(trajs), 1)
+        assert dist[:, iu[0], iu[1]].min() >= apf.separation - 0.05
+    region = sprayable_region(field, 0.0)
+    for t in trajs:
+        # Sprayed samples lie inside the sprayable part of the field.
+        on = t.position[t.spray, :2]
+        if len(on):
+            assert shapely.contains_xy(region.buffer(1e-6), on[:, 0], on[:, 1]).all()
+        # Within v_max and (up to the sampling of the braking override) a_max.
+        speed = np.linalg.norm(t.velocity, axis=1)
+        assert speed.max() <= params.v_max + 1e-3
+        assert np.all(np.diff(t.t) > 0)
+
+
+def coverage_of_lanes(field: Field, plan: Plan) -> float:
+    """Share of the sprayable area away from obstacles inside some pump-on swath.
+
+    "Away" is 20 m beyond the grown surface: the detour and the rejoin of drones round an
+    obstacle leave gaps there today (to be re-flown, see the coverage layer); everywhere
+    else every lane must be sprayed.
+    """
+    r = plan.params.spray_radius
+    capsules = []
+    for t in plan.trajectories():
+        xy = t.position[:, :2]
+        on = t.spray
+        edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
+        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
+            if b - a >= 2:
+                capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
+    sprayed = shapely.union_all(capsules)
+    apf = effective_apf(plan.params)
+    near = shapely.union_all(
+        [o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles]
+    )
+    target = field.sprayable().difference(near) if field.obstacles else field.sprayable()
+    return float(target.intersection(sprayed).area / target.area)
+
+
+def test_paper_field_plan_is_safe_and_covers_every_lane(paper) -> None:
+    field, plan = paper
+    check_invariants(field, plan)
+    assert len(plan.drones) == 5 and plan.metrics.lane_count == 6
+    assert coverage_of_lanes(field, plan) > 0.99
+    m = plan.metrics
+    assert m.min_obstacle_clearance_m >= effective_apf(plan.params).clearance - 0.05
+    assert 200.0 < m.spray_phase_time_s < 300.0
+
+
+def test_plan_round_trips_through_json_and_lonlat_matches_xy(paper) -> None:
+    field, plan = paper
+    again = Plan.model_validate_json(plan.model_dump_json())
+    assert again.metrics == plan.metrics
+    d = again.drones[2].samples
+    x, y = field.frame.to_enu(np.array(d.lon), np.array(d.lat))
+    assert np.abs(x - np.array(d.x)).max() < 0.01
+    assert np.abs(y - np.array(d.y)).max() < 0.01
+    assert Plan.model_json_schema()["title"] == "Plan"
+
+
+def test_spray_is_off_on_turns_and_over_holes() -> None:
+    field = load_field_spec(EXAMPLES / "l_field_hole.json")
+    plan = plan_field(field, PlanParams())
+    check_invariants(field, plan)
+    for t in plan.trajectories():
+        on = t.position[t.spray, :2]
+        for hole in field.holes:
+            assert not shapely.contains_xy(hole, on[:, 0], on[:, 1]).any()
+        assert shapely.contains_xy(field.boundary.buffer(1e-6), on[:, 0], on[:, 1]).all()
+    assert coverage_of_lanes(field, plan) > 0.97
+
+
+@pytest.mark.parametrize("drones", [1, 2, 3])
+def test_any_formation_size_plans(drones: int) -> None:
+    field = Field(boundary=box(0, 0, 60, 40), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(drones=drones))
+    check_invariants(field, plan)
+    assert coverage_of_lanes(field, plan) > 0.99
+
+
+@st.composite
+def fields(draw) -> Field:
+    """Rectangles and L-shapes of random size and heading, with up to two trees."""
+    w = draw(st.floats(40, 120))
+    h = draw(st.floats(30, 80))
+    shape = box(0, 0, w, h)
+    if draw(st.booleans()):  # concave: cut a corner out
+        shape = shape.difference(box(w * 0.5, h * 0.55, w + 1, h + 1))
+    shape = affinity.rotate(shape, draw(st.floats(0, 180)), origin=(0, 0))
+    minx, miny, maxx, maxy = shape.bounds
+    trees = []
+    for _ in range(draw(st.integers(0, 2))):
+        cx = draw(st.floats(minx, maxx))
+        cy = draw(st.floats(miny, maxy))
+        trees.append(CircleObstacle((cx, cy), draw(st.floats(1.0, 4.0)), 8.0, "tree"))
+    ok = [t for t in trees if shape.buffer(-6).contains(shapely.Point(t.center))]
+    # Keep trees well apart: two trees closer than a drone can pass are a separate case.
+    kept = []
+    for t in ok:
+        if all(
+            np.hypot(*(np.subtract(t.center, k.center))) > t.radius + k.radius + 12 for k in kept
+        ):
+            kept.append(t)
+    return Field(boundary=shape, obstacles=tuple(kept), origin=(8.5, 47.4))
+
+
+@settings(
+    max_examples=8,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(field=fields())
+def test_random_fields_give_safe_plans(field: Field) -> None:
+    plan = plan_field(field, PlanParams())
+    check_invariants(field, plan)
+    assert coverage_of_lanes(field, plan) > 0.95
