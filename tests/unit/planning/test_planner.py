@@ -69,9 +69,7 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
                 capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
     sprayed = shapely.union_all(capsules)
     apf = effective_apf(plan.params)
-    near = shapely.union_all(
-        [o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles]
-    )
+    near = shapely.union_all([o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles])
     target = field.sprayable().difference(near) if field.obstacles else field.sprayable()
     return float(target.intersection(sprayed).area / target.area)
 
