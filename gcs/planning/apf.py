@@ -39,7 +39,8 @@ would cross its neighbours' paths. An exactly head-on leader goes counter-clockw
 ``F_p = 0`` and the paper's magnitude vanishes, so a drone placed there would stay.
 
 Separation between drones uses the same potential with ``d = |p_i − p_k| − s_min`` and reach
-``ρ_s``, gain ``b_s``.
+``ρ_s``, gain ``b_s``, and the same braking envelope on each pair's closing speed (shared
+equally), so two drones crowding round one obstacle cannot close below ``s_min``.
 
 Kinematics (paper: ``v = F/m_p·δ``): the velocity command is the goal's own velocity (feed-
 forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/m_p``, capped at
@@ -52,6 +53,7 @@ step. Heading follows the paper, ``ψ = atan2(F_y, F_x)`` of the resulting motio
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,17 +94,21 @@ class Obstacles:
     radii: np.ndarray  # (M,) R0 + clearance
     poly_edges: tuple[np.ndarray, ...] = ()  # each (E, 2, 2): segment endpoints
     poly_clearance: float = 0.0
+    poly_centroids: tuple[tuple[float, float], ...] = ()
 
     @property
     def count(self) -> int:
         return len(self.radii) + len(self.poly_edges)
 
     def distances(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Surface distance d (N, M), outward normal n̂ (N, M, 2), and centres (N, M, 2).
+        """Surface distance d (…, M), outward normal n̂ (…, M, 2), and centres (…, M, 2).
 
-        "Centre" is the obstacle centre for a circle and the nearest polygon point for a
-        polygon: the point the loop force circulates about.
+        "Centre" is the circle's centre or the polygon's centroid: what the circulation side
+        is judged against (the nearest polygon point would make that choice arbitrary on a
+        long wall). The normal is always from the nearest surface point.
         """
+        lead = p.shape[:-1]
+        p = p.reshape(-1, 2)
         n = p.shape[0]
         ds, ns, cs = [], [], []
         if len(self.radii):
@@ -112,7 +118,7 @@ class Obstacles:
             ds.append(dist - self.radii[None, :])
             ns.append(rel / safe[..., None])
             cs.append(np.broadcast_to(self.centers[None], (n, len(self.radii), 2)))
-        for edges in self.poly_edges:
+        for edges, centroid in zip(self.poly_edges, self.poly_centroids, strict=True):
             a, b = edges[:, 0, :], edges[:, 1, :]
             ab = b - a
             ap = p[:, None, :] - a[None, :, :]
@@ -129,10 +135,15 @@ class Obstacles:
             dmin = dist[idx, k]
             ds.append((dmin - self.poly_clearance)[:, None])
             ns.append((rel[idx, k] / np.maximum(dmin, 1e-9)[:, None])[:, None, :])
-            cs.append(closest[idx, k][:, None, :])
+            cs.append(np.broadcast_to(np.asarray(centroid, float), (n, 1, 2)))
+        m = self.count
         if not ds:
-            return np.zeros((n, 0)), np.zeros((n, 0, 2)), np.zeros((n, 0, 2))
-        return np.concatenate(ds, 1), np.concatenate(ns, 1), np.concatenate(cs, 1)
+            return np.zeros((*lead, 0)), np.zeros((*lead, 0, 2)), np.zeros((*lead, 0, 2))
+        return (
+            np.concatenate(ds, 1).reshape(*lead, m),
+            np.concatenate(ns, 1).reshape(*lead, m, 2),
+            np.concatenate(cs, 1).reshape(*lead, m, 2),
+        )
 
 
 def _perp(v: np.ndarray) -> np.ndarray:
@@ -157,18 +168,22 @@ def attraction(p: np.ndarray, goal: np.ndarray, cfg: ApfConfig) -> np.ndarray:
 
 @dataclass
 class ApfState:
-    """Per-drone kinematic state and loop-force sides (mutable, owned by one run)."""
+    """Kinematic state and loop-force sides of B independent formations of N drones.
 
-    p: np.ndarray  # (N, 2)
-    v: np.ndarray  # (N, 2)
-    side: np.ndarray  # (N, M) int8: 0 = not engaged, ±1 = circulation side
+    Mutable, owned by one run. Formations in one batch do not see each other: the planner
+    flies all its APF windows at once this way.
+    """
+
+    p: np.ndarray  # (B, N, 2)
+    v: np.ndarray  # (B, N, 2)
+    side: np.ndarray  # (B, N, M) int8: 0 = not engaged, ±1 = circulation side
 
 
 def new_state(p: np.ndarray, v: np.ndarray, obstacle_count: int) -> ApfState:
-    """A state at rest-or-moving positions with no loop encounters yet."""
-    return ApfState(
-        p=np.array(p, float), v=np.array(v, float), side=np.zeros((len(p), obstacle_count), np.int8)
-    )
+    """A state (positions and velocities (N, 2) or (B, N, 2)) with no loop encounters yet."""
+    p3 = np.array(p, float).reshape(-1, *np.shape(p)[-2:])
+    v3 = np.array(v, float).reshape(p3.shape)
+    return ApfState(p=p3, v=v3, side=np.zeros((*p3.shape[:2], obstacle_count), np.int8))
 
 
 def choose_sides(
@@ -177,33 +192,28 @@ def choose_sides(
     centre: np.ndarray,
     goal: np.ndarray,
     goal_velocity: np.ndarray,
-    outward: np.ndarray,
     cfg: ApfConfig,
 ) -> None:
-    """Assign circulation sides on zone entry; release them past the hysteresis margin.
-
-    ``outward`` (N, 2) is each drone's direction away from the formation centre across the
-    band (zero for a drone on the centre line).
-    """
+    """Assign circulation sides on zone entry; release them past the hysteresis margin."""
     state.side[d > HYSTERESIS * cfg.rho0] = 0
     entering = (d < cfg.rho0) & (state.side == 0)
     if not entering.any():
         return
-    rel = state.p[:, None, :] - centre  # obstacle → drone
+    rel = state.p[:, :, None, :] - centre  # obstacle → drone (B, N, M, 2)
     # Where the goal will be shortly: a drone sitting on its moving slot still has a heading.
     ahead = goal + LOOK_AHEAD * goal_velocity
-    to_goal = ahead[:, None, :] - state.p[:, None, :]
+    to_goal = ahead[:, :, None, :] - state.p[:, :, None, :]
     cross = rel[..., 0] * to_goal[..., 1] - rel[..., 1] * to_goal[..., 0]
     norm = np.linalg.norm(rel, axis=-1) * np.linalg.norm(to_goal, axis=-1)
     ambiguous = np.abs(cross) <= np.sin(cfg.ambiguity) * np.maximum(norm, 1e-9)
     own = np.where(cross >= 0, 1, -1).astype(np.int8)
-    for i, j in zip(*np.nonzero(entering), strict=True):  # row-major: the leader first
-        if i == 0 or not ambiguous[i, j]:
-            state.side[i, j] = own[i, j]  # exactly head-on: +1 (counter-clockwise)
-        elif state.side[0, j] != 0:
-            state.side[i, j] = state.side[0, j]
+    for b, i, j in zip(*np.nonzero(entering), strict=True):  # row-major: each leader first
+        if i == 0 or not ambiguous[b, i, j]:
+            state.side[b, i, j] = own[b, i, j]  # exactly head-on: +1 (counter-clockwise)
+        elif state.side[b, 0, j] != 0:
+            state.side[b, i, j] = state.side[b, 0, j]
         else:
-            state.side[i, j] = own[0, j]  # the side the leader's geometry gives
+            state.side[b, i, j] = own[b, 0, j]  # the side the leader's geometry gives
 
 
 def step(
@@ -213,77 +223,127 @@ def step(
     obstacles: Obstacles,
     cfg: ApfConfig,
     dt: float,
-    outward: np.ndarray,
 ) -> np.ndarray:
-    """Advance every drone by ``dt``; returns the acceleration applied (N, 2)."""
+    """Advance every drone by ``dt``; returns the acceleration applied (B, N, 2).
+
+    ``goal`` and ``goal_velocity`` are (B, N, 2), or (N, 2) for a batch of one.
+    """
     p = state.p
-    f = attraction(p, goal, cfg)
+    goal = goal.reshape(p.shape)
+    goal_velocity = goal_velocity.reshape(p.shape)
+    f_pt = attraction(p, goal, cfg)
+    f = f_pt
     if obstacles.count:
-        d, nrm, centre = obstacles.distances(p)
+        d, nrm, centre = obstacles.distances(p)  # (B, N, M), (B, N, M, 2)
         mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
-        f_po = mag[..., None] * nrm  # (N, M, 2)
-        f = f + f_po.sum(axis=1)
+        f_po = mag[..., None] * nrm
+        f = f + f_po.sum(axis=2)
         if cfg.use_loop and cfg.mu > 0:
-            choose_sides(state, d, centre, goal, goal_velocity, outward, cfg)
-            f_pt = attraction(p, goal, cfg)  # (N, 2)
-            f_pt_norm = np.linalg.norm(f_pt, axis=-1)  # (N,)
-            f_p = f_pt[:, None, :] + f_po  # (N, M, 2)
-            proj = np.abs(np.einsum("nmk,nk->nm", f_p, f_pt)) / np.maximum(f_pt_norm[:, None], 1e-9)
-            loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm[:, None])
+            choose_sides(state, d, centre, goal, goal_velocity, cfg)
+            f_pt_norm = np.linalg.norm(f_pt, axis=-1)[..., None]  # (B, N, 1)
+            f_p = f_pt[:, :, None, :] + f_po
+            proj = np.abs(np.einsum("bnmk,bnk->bnm", f_p, f_pt)) / np.maximum(f_pt_norm, 1e-9)
+            loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm)
             # Only while the attraction points into the obstacle: once past it the drone is
             # released to its goal instead of being carried round a second time.
-            into = np.einsum("nmk,nk->nm", nrm, f_pt) < 0
+            into = np.einsum("bnmk,bnk->bnm", nrm, f_pt) < 0
             active = (d < cfg.rho0) & (state.side != 0) & into
             tangent = _perp(nrm) * state.side[..., None]
-            f = f + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(axis=1)
+            f = f + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(axis=2)
     else:
-        d = np.zeros((len(p), 0))
-        nrm = np.zeros((len(p), 0, 2))
-    if len(p) > 1 and cfg.b_sep > 0:
-        rel = p[:, None, :] - p[None, :, :]
-        dist = np.sqrt(np.einsum("nmk,nmk->nm", rel, rel))
-        np.fill_diagonal(dist, np.inf)
-        dsep = dist - cfg.separation
-        mag = repulsion_magnitude(dsep, cfg.separation_rho, cfg.b_sep)
-        f = f + (mag[..., None] * rel / np.maximum(dist, 1e-9)[..., None]).sum(axis=1)
+        d = np.zeros((*p.shape[:2], 0))
+        nrm = np.zeros((*p.shape[:2], 0, 2))
+    n = p.shape[1]
+    if n > 1 and cfg.b_sep > 0:
+        rel = p[:, :, None, :] - p[:, None, :, :]  # (B, N, N, 2)
+        dist = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
+        dist[:, np.arange(n), np.arange(n)] = np.inf
+        mag = repulsion_magnitude(dist - cfg.separation, cfg.separation_rho, cfg.b_sep)
+        f = f + (mag[..., None] * rel / np.maximum(dist, 1e-9)[..., None]).sum(axis=2)
 
-    v_cmd = goal_velocity + cfg.gain * f
+    # Arrival: the pull toward the goal never asks for more speed than a_brake can take off
+    # within the remaining distance, so a drone settles on a goal instead of orbiting it.
+    # Only the attraction is shaped; repulsion and loop force act in full.
+    v_pull = cfg.gain * f_pt
+    e_norm = np.linalg.norm(goal - p, axis=-1, keepdims=True)
+    pull = np.linalg.norm(v_pull, axis=-1, keepdims=True)
+    arrive = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * e_norm) + cfg.a_max * dt
+    v_pull = np.where(pull > arrive, v_pull * (arrive / np.maximum(pull, 1e-12)), v_pull)
+    v_cmd = goal_velocity + v_pull + cfg.gain * (f - f_pt)
     speed = np.linalg.norm(v_cmd, axis=-1, keepdims=True)
     v_cmd = np.where(speed > cfg.v_max, v_cmd * (cfg.v_max / np.maximum(speed, 1e-12)), v_cmd)
-    if d.shape[1]:
+    if d.shape[-1]:
         # Braking envelope: the speed toward each obstacle never exceeds what a_brake can stop
-        # before the grown surface. Applied obstacle by obstacle (they rarely overlap).
+        # before the grown surface.
         v_cmd = _brake(v_cmd, d, nrm, cfg)
     v_old = state.v
-    dv = v_cmd - state.v
+    dv = v_cmd - v_old
     dv_norm = np.linalg.norm(dv, axis=-1, keepdims=True)
     lim = cfg.a_max * dt
     dv = np.where(dv_norm > lim, dv * (lim / np.maximum(dv_norm, 1e-12)), dv)
-    v_new = state.v + dv
-    if d.shape[1]:
+    v_new = v_old + dv
+    if d.shape[-1]:
         # The envelope comes first within the a_max budget: the braking correction is kept
         # whole and the rest of the change shrunk to fit (|α·dv + c| = a_max·dt). Only if
         # braking alone needs more than a_max does it exceed it.
-        corr = _brake(v_new, d, nrm, cfg) - v_new
-        need = np.linalg.norm(corr, axis=-1) > 1e-12
-        if need.any():
-            uu = np.einsum("nk,nk->n", dv, dv)
-            uc = np.einsum("nk,nk->n", dv, corr)
-            cc = np.einsum("nk,nk->n", corr, corr)
+        alpha = np.ones((*dv.shape[:-1], 1))
+        for _ in range(3):  # the correction depends on α: a few fixed-point rounds
+            trial = v_old + alpha * dv
+            corr = _brake(trial, d, nrm, cfg) - trial
+            need = np.linalg.norm(corr, axis=-1) > 1e-12
+            if not need.any():
+                break
+            uu = np.einsum("...k,...k->...", dv, dv)
+            uc = np.einsum("...k,...k->...", dv, corr)
+            cc = np.einsum("...k,...k->...", corr, corr)
             disc = np.maximum(uc**2 - uu * (cc - lim**2), 0.0)
-            alpha = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
-            alpha = np.where(need, alpha, 1.0)[:, None]
-            v_new = state.v + alpha * dv + np.where(need[:, None], corr, 0.0)
+            root = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
+            alpha = np.minimum(alpha, np.where(need, root, 1.0)[..., None])
+        v_new = _brake(v_old + alpha * dv, d, nrm, cfg)
+    if n > 1:
+        v_new = _brake_pairs(p, v_new, cfg)
+        if d.shape[-1]:
             v_new = _brake(v_new, d, nrm, cfg)
-    state.p = p + 0.5 * (state.v + v_new) * dt
+    state.p = p + 0.5 * (v_old + v_new) * dt
     state.v = v_new
     return (v_new - v_old) / dt
 
 
 def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig) -> np.ndarray:
-    """Remove any speed toward an obstacle beyond √(2·a_brake·(d − d_stop))."""
+    """Remove any speed toward an obstacle beyond √(2·a_brake·(d − d_stop)).
+
+    All obstacles at once: corrections add up, which errs on the safe side where two zones
+    overlap.
+    """
     allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * np.maximum(d - D_STOP, 0.0))
-    for j in range(d.shape[1]):
-        toward = -np.einsum("nk,nk->n", v, nrm[:, j])
-        v = v + np.maximum(toward - allowed[:, j], 0.0)[:, None] * nrm[:, j]
-    return v
+    toward = -np.einsum("...k,...mk->...m", v, nrm)
+    excess = np.maximum(toward - allowed, 0.0)
+    return v + np.einsum("...m,...mk->...k", excess, nrm)
+
+
+@functools.cache
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
+
+
+def _brake_pairs(p: np.ndarray, v: np.ndarray, cfg: ApfConfig) -> np.ndarray:
+    """Each pair's closing speed within √(2·a_brake·(d − s_min − d_stop)), shared equally.
+
+    The drone-to-drone twin of the obstacle envelope: two drones that each honour a_max/2
+    of braking along their line of sight can always stop before the separation minimum.
+    """
+    i, k = _pairs(p.shape[1])
+    rel = p[:, i] - p[:, k]  # (B, P, 2)
+    dist = np.linalg.norm(rel, axis=-1)
+    u = rel / np.maximum(dist, 1e-9)[..., None]  # from k to i
+    gap = np.maximum(dist - cfg.separation - D_STOP, 0.0)
+    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * gap)
+    closing = -np.einsum("bpk,bpk->bp", v[:, i] - v[:, k], u)
+    excess = np.maximum(closing - allowed, 0.0)
+    if not excess.any():
+        return v
+    out = v.copy()
+    push = 0.5 * excess[..., None] * u
+    np.add.at(out, (slice(None), i), push)
+    np.add.at(out, (slice(None), k), -push)
+    return out

@@ -46,7 +46,7 @@ from gcs.planning.plan import (
 )
 
 ROUTE_DS = 0.25  # m between route samples
-APF_SUBSTEPS = 2  # APF integration steps per output sample
+APF_SUBSTEPS = 1  # APF integration steps per output sample
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
@@ -160,7 +160,15 @@ def build_obstacles(field: Field, clearance: float) -> Obstacles:
             ring = np.asarray(o.polygon.exterior.coords)
             edges.append(np.stack([ring[:-1], ring[1:]], axis=1))
     return Obstacles(
-        centers=centres, radii=radii + clearance, poly_edges=tuple(edges), poly_clearance=clearance
+        centers=centres,
+        radii=radii + clearance,
+        poly_edges=tuple(edges),
+        poly_clearance=clearance,
+        poly_centroids=tuple(
+            tuple(o.polygon.centroid.coords[0])
+            for o in field.obstacles
+            if isinstance(o, PolygonObstacle)
+        ),
     )
 
 
@@ -257,6 +265,134 @@ def slot_reach(
     return SlotReach(windows=windows, next_free=next_free)
 
 
+@dataclass(frozen=True)
+class WindowFlight:
+    """One APF window flown from an on-slot start at ``s_start``: samples every dt."""
+
+    s_start: float
+    s: np.ndarray  # (K,) reference arc length after each sample step
+    pos: np.ndarray  # (K, N, 2)
+    vel: np.ndarray  # (K, N, 2)
+    acc: np.ndarray  # (K, N, 2)
+
+    @property
+    def s_end(self) -> float:
+        return float(self.s[-1])
+
+
+def fly_windows(
+    windows: list[tuple[float, float]],
+    route: Route,
+    v: np.ndarray,
+    slot_off: np.ndarray,
+    next_free: np.ndarray,
+    obs: Obstacles,
+    cfg: ApfConfig,
+    dt: float,
+    max_lag: float = 3.0,
+    free_lag: float = 0.5,
+    max_seconds: float = 600.0,
+) -> list[WindowFlight]:
+    """Fly every APF window at once, as independent formations of one batch.
+
+    Each window starts with the formation on its slots at profile speed (as every window
+    ends that way, the windows do not depend on one another) and ends once every drone is
+    back on its slot and the reference back on the profile, past the window's end.
+
+    Inside a window the reference speed is scaled by
+    ``g = clip((max_lag − lag)/(max_lag − free_lag), 0, 1)``, ``lag`` the worst along-track
+    lag of a drone behind its (unblocked) slot, and changes by at most ``a_max/√2`` per
+    second: the formation waits for a drone working round an obstacle instead of leaving it
+    to chase its slot across the field.
+
+    A drone whose slot is blocked (inside an obstacle grown by the clearance) aims instead at
+    a run-out beyond where its lane leaves the obstacle, so it rejoins the lane at a shallow
+    angle; that goal never moves backwards, so it waits there for its slot rather than turning
+    back to meet it; and it does not hold the formation back.
+    """
+    b_count, n = len(windows), slot_off.shape[0]
+    if b_count == 0:
+        return []
+    a_t = cfg.a_max / math.sqrt(2.0)
+    ds = route.s[1] - route.s[0]
+    last = len(route.s) - 1
+    s_end_route = float(route.s[-1])
+    runout = math.ceil((cfg.rho0 + cfg.v_max**2 / (4.0 * cfg.a_max)) / ds)
+    s = np.array([w[0] for w in windows], float)
+    s_stop = np.array([w[1] for w in windows], float)
+    sdot = np.interp(s, route.s, v)
+    xy, tan, _ = _route_at(route, s)
+    state = new_state(
+        xy[:, None, :] + slot_off[None],
+        (sdot[:, None] * tan)[:, None, :] * np.ones((1, n, 1)),
+        obs.count,
+    )
+    goal_idx = np.zeros((b_count, n), dtype=int)
+    sub = dt / APF_SUBSTEPS
+    rec_s, rec_p, rec_v, rec_a = [], [], [], []
+    done_at = np.full(b_count, -1)
+    for k_out in range(int(max_seconds / dt)):
+        acc = np.zeros((b_count, n, 2))
+        for _ in range(APF_SUBSTEPS):
+            # Explicit Euler on (s, drones): goals at the start of the substep, then both
+            # advance, so a drone on its slot stays exactly on it.
+            xy, tan, _ = _route_at(route, s)
+            k = np.minimum((s / ds).astype(int), last)
+            nxt = next_free[k]  # (B, N)
+            want = np.where(nxt > k[:, None], np.minimum(nxt + runout, last), k[:, None])
+            np.maximum(goal_idx, want, out=goal_idx)
+            blocked = goal_idx > k[:, None]
+            slot = xy[:, None, :] + slot_off[None]
+            goal = np.where(blocked[..., None], route.xy[goal_idx] + slot_off[None], slot)
+            slot_vel = (sdot[:, None] * tan)[:, None, :]
+            gvel = np.where(blocked[..., None], 0.0, slot_vel)
+            acc += step(state, goal, gvel, obs, cfg, sub)
+            behind = np.einsum("bnk,bk->bn", goal - state.p, tan) + (sdot * sub)[:, None]
+            lag = np.where(blocked, -np.inf, behind).max(axis=1)
+            g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
+            profile = np.interp(s, route.s, v)
+            sdot = np.minimum(np.maximum(profile * g, sdot - a_t * sub), sdot + a_t * sub)
+            sdot = np.minimum(sdot, profile)
+            s = np.minimum(s + sdot * sub, s_end_route)
+        xy, tan, _ = _route_at(route, s)
+        slot = xy[:, None, :] + slot_off[None]
+        slot_vel = (sdot[:, None] * tan)[:, None, :]
+        on_slot = (np.linalg.norm(state.p - slot, axis=-1) < CONVERGED_POS).all(axis=1)
+        vel_ok = (np.linalg.norm(state.v - slot_vel, axis=-1) < CONVERGED_VEL).all(axis=1)
+        back = np.abs(sdot - np.interp(s, route.s, v)) < 1e-3
+        finished = (done_at < 0) & (s >= s_stop - 1e-9) & on_slot & vel_ok & back
+        p_rec, v_rec = state.p.copy(), state.v.copy()
+        p_rec[finished], v_rec[finished] = (
+            slot[finished],
+            np.broadcast_to(slot_vel, slot.shape)[finished],
+        )
+        rec_s.append(s.copy())
+        rec_p.append(p_rec)
+        rec_v.append(v_rec)
+        rec_a.append(acc / APF_SUBSTEPS)
+        done_at[finished] = k_out
+        if (done_at >= 0).all():
+            break
+    else:
+        stuck = int(np.argmax(done_at < 0))
+        xy_stuck, _, _ = _route_at(route, s[stuck : stuck + 1])
+        raise PlanningError(
+            f"the formation is stuck near s = {s[stuck]:.1f} m of the route (at "
+            f"{xy_stuck[0, 0]:.1f}, {xy_stuck[0, 1]:.1f}): a drone cannot get round an obstacle"
+        )
+    S, P, V, A = (np.stack(r) for r in (rec_s, rec_p, rec_v, rec_a))
+    return [
+        WindowFlight(
+            s_start=windows[b][0],
+            s=S[: done_at[b] + 1, b],
+            pos=P[: done_at[b] + 1, b],
+            vel=V[: done_at[b] + 1, b],
+            acc=A[: done_at[b] + 1, b],
+        )
+        for b in range(b_count)
+    ]
+
+
 def fly_formation(
     route: Route,
     v: np.ndarray,
@@ -264,143 +400,97 @@ def fly_formation(
     obs: Obstacles,
     cfg: ApfConfig,
     dt: float,
-    outward: np.ndarray,
-    max_lag: float = 3.0,
-    free_lag: float = 0.5,
 ) -> Flight:
     """Fly the formation along the route: analytic where nothing acts, APF where it does.
 
-    In an APF window the reference no longer runs on the fixed profile: its speed is scaled by
-    ``g = clip((max_lag − lag)/(max_lag − free_lag), 0, 1)`` with ``lag`` the worst along-track
-    lag of any drone behind its slot, and changes by at most ``a_max/√2`` per second. The
-    formation thus waits for a drone working its way round an obstacle instead of leaving it
-    to chase its slot across the field. A window closes once every drone is back on its slot
-    and the reference is back on the profile; the rest of the timeline shifts by the delay.
+    Windows are flown all at once (``fly_windows``), then laid into one timeline: the profile
+    ``t = τ(s) + offset`` between them, each window's samples from the analytic sample just
+    before its start (resampled onto that sample grid), the offset growing by each window's
+    delay. Windows that overrun the next one's start are merged and flown again.
     """
     n = slot_off.shape[0]
-    a_t = cfg.a_max / math.sqrt(2.0)
     ds = route.s[1] - route.s[0]
     dtau = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
     tau = np.concatenate([[0.0], np.cumsum(dtau)])  # profile time at each route sample
     s_end = float(route.s[-1])
     reach = slot_reach(route, v, slot_off, obs, cfg)
 
-    # A blocked drone aims a run-out beyond where its lane leaves the obstacle, so it rejoins
-    # its lane at a shallow angle; its goal never moves backwards (goal_idx is monotone), so
-    # it waits there for its slot instead of turning back to meet it.
-    runout = math.ceil((cfg.rho0 + cfg.v_max**2 / (4.0 * cfg.a_max)) / ds)
-    goal_idx = np.zeros(n, dtype=int)
+    windows = list(reach.windows)
+    while True:
+        flown = fly_windows(windows, route, v, slot_off, reach.next_free, obs, cfg, dt)
+        merged, overlap = [], False
+        for w, f in zip(windows, flown, strict=True):
+            if merged and w[0] < merged[-1][2]:
+                merged[-1] = (merged[-1][0], max(merged[-1][1], w[1]), max(merged[-1][2], f.s_end))
+                overlap = True
+            else:
+                merged.append((w[0], w[1], f.s_end))
+        if not overlap:
+            break
+        windows = [(a, b) for a, b, _ in merged]
 
-    def goals(s: float, sdot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Each drone's goal and goal velocity at reference ``s``; the tangent; blocked mask."""
-        nonlocal goal_idx
-        xy, tan, _ = _route_at(route, s)
-        k = min(int(s / ds), len(route.s) - 1)
-        nxt = reach.next_free[k]
-        want = np.where(nxt > k, np.minimum(nxt + runout, len(route.s) - 1), k)
-        goal_idx = np.maximum(goal_idx, want)
-        blocked = goal_idx > k
-        goal = np.where(blocked[:, None], route.xy[goal_idx] + slot_off, xy + slot_off)
-        gvel = np.where(blocked[:, None], 0.0, sdot * tan)
-        return goal, gvel, tan, blocked
+    ts, ss, poss, vels, accs = [], [], [], [], []
+    t_next, offset = 0.0, 0.0
 
-    ts: list[np.ndarray] = []
-    ss: list[np.ndarray] = []
-    sdots: list[np.ndarray] = []
-    poss: list[np.ndarray] = []
-    vels: list[np.ndarray] = []
-    accs: list[np.ndarray] = []
-    t_next = 0.0  # time of the next output sample
-    offset = 0.0  # delay accumulated in windows: t = τ(s) + offset outside them
-
-    def analytic(until_s: float) -> None:
-        nonlocal t_next
+    def analytic(from_t: float, until_s: float) -> float:
+        """Profile samples from time ``from_t`` while s ≤ until_s; returns the next time."""
         t_stop = float(np.interp(until_s, route.s, tau)) + offset
-        times = np.arange(t_next, t_stop + 1e-9, dt)
-        if len(times) == 0:
-            return
-        s = np.interp(times - offset, tau, route.s)
-        xy, tan, _ = _route_at(route, s)
-        sp = np.interp(s, route.s, v)
-        ts.append(times)
-        ss.append(s)
-        sdots.append(sp)
-        poss.append(xy[:, None, :] + slot_off[None])
-        vel = np.repeat((sp[:, None] * tan)[:, None, :], n, axis=1)
-        vels.append(vel)
-        accs.append(np.full_like(vel, np.nan))  # filled from the velocity below
-        t_next = float(times[-1]) + dt
-
-    sub = dt / APF_SUBSTEPS
-    for s_a, s_b in reach.windows:
-        if ss and ss[-1][-1] >= s_a:
-            s_a = float(ss[-1][-1])
-        analytic(s_a)
-        s = float(np.interp(t_next - offset, tau, route.s))
-        sdot = float(np.interp(s, route.s, v))
-        xy, tan, _ = _route_at(route, s)
-        state = new_state(xy + slot_off, np.repeat((sdot * tan)[None], n, axis=0), obs.count)
-        goal_idx[:] = 0
-        w_t, w_s, w_sd, w_p, w_v, w_a = [], [], [], [], [], []
-        limit = t_next + 600.0
-        while True:
-            acc = np.zeros((n, 2))
-            for _ in range(APF_SUBSTEPS):
-                # Explicit Euler on (s, drones): goals at the start of the substep, then both
-                # advance, so a drone on its slot stays exactly on it.
-                goal, gvel, tan, blocked = goals(s, sdot)
-                acc += step(state, goal, gvel, obs, cfg, sub, outward)
-                # Drones detouring round a blocked slot do not hold the formation back.
-                lags = np.where(blocked, -np.inf, (goal - state.p) @ tan + sdot * sub)
-                lag = float(lags.max())
-                g = min(max((max_lag - lag) / (max_lag - free_lag), 0.0), 1.0)
-                profile = float(np.interp(s, route.s, v))
-                sdot = min(max(profile * g, sdot - a_t * sub), sdot + a_t * sub, profile)
-                s = min(s + sdot * sub, s_end)
-            w_t.append(t_next)
-            w_s.append(s)
-            w_sd.append(sdot)
-            w_p.append(state.p.copy())
-            w_v.append(state.v.copy())
-            w_a.append(acc / APF_SUBSTEPS)
-            t_next += dt
+        times = np.arange(from_t, t_stop + 1e-9, dt)
+        if len(times):
+            s = np.interp(times - offset, tau, route.s)
             xy, tan, _ = _route_at(route, s)
-            on_slot = np.all(np.linalg.norm(state.p - (xy + slot_off), axis=1) < CONVERGED_POS)
-            vel_ok = np.all(np.linalg.norm(state.v - sdot * tan, axis=1) < CONVERGED_VEL)
-            profile = float(np.interp(s, route.s, v))
-            if s >= s_b and on_slot and vel_ok and abs(sdot - profile) < 1e-3:
-                offset = t_next - dt - float(np.interp(s, route.s, tau))
-                w_p[-1] = xy + slot_off
-                w_v[-1] = np.repeat((sdot * tan)[None], n, axis=0)
-                break
-            if t_next > limit:
-                err = PlanningError(
-                    f"the formation is stuck near s = {s:.1f} m of the route "
-                    f"(at {xy[0]:.1f}, {xy[1]:.1f}): a drone cannot get round an obstacle"
-                )
-                err.partial = np.array(w_p)  # DEBUG
-                raise err
-        ts.append(np.array(w_t))
-        ss.append(np.array(w_s))
-        sdots.append(np.array(w_sd))
-        poss.append(np.array(w_p))
-        vels.append(np.array(w_v))
-        accs.append(np.array(w_a))
+            sp = np.interp(s, route.s, v)
+            vel = np.repeat((sp[:, None] * tan)[:, None, :], n, axis=1)
+            ts.append(times)
+            ss.append(s)
+            poss.append(xy[:, None, :] + slot_off[None])
+            vels.append(vel)
+            accs.append(np.full_like(vel, np.nan))  # from the velocity, below
+            return float(times[-1]) + dt
+        return from_t
+
+    for f in flown:
+        t_next = analytic(t_next, f.s_start)
+        # The window's own clock: its start state sits between two output samples, at
+        # t0 = τ(s_start) + offset; its samples follow every dt from there.
+        t0 = float(np.interp(f.s_start, route.s, tau)) + offset
+        w_t = t0 + dt * np.arange(1, len(f.s) + 1)
+        times = np.arange(t_next, w_t[-1] + 1e-9, dt)
+        grid_s = np.concatenate([[f.s_start], f.s])
+        grid_t = np.concatenate([[t0], w_t])
+        xy0, tan0, _ = _route_at(route, np.array([f.s_start]))
+        v0 = float(np.interp(f.s_start, route.s, v))
+        p_all = np.concatenate([xy0[:, None, :] + slot_off[None], f.pos])
+        v_all = np.concatenate([np.repeat((v0 * tan0)[:, None, :], n, axis=1), f.vel])
+        a_all = np.concatenate([f.acc[:1], f.acc])
+        ts.append(times)
+        ss.append(np.interp(times, grid_t, grid_s))
+        poss.append(_interp_rows(times, grid_t, p_all))
+        vels.append(_interp_rows(times, grid_t, v_all))
+        accs.append(_interp_rows(times, grid_t, a_all))
+        t_next = float(times[-1]) + dt if len(times) else t_next
+        offset = float(w_t[-1]) - float(np.interp(f.s_end, route.s, tau))
     if not ss or ss[-1][-1] < s_end - 1e-9:
-        analytic(s_end)
+        analytic(t_next, s_end)
     t = np.concatenate(ts)
     s = np.concatenate(ss)
     pos = np.concatenate(poss)
     vel = np.concatenate(vels)
     acc = np.concatenate(accs)
-    analytic_acc = np.gradient(vel, dt, axis=0)
-    acc = np.where(np.isnan(acc), analytic_acc, acc)
+    acc = np.where(np.isnan(acc), np.gradient(vel, dt, axis=0), acc)
     ref_xy, _, lane_at = _route_at(route, s)
     idx = np.where(lane_at >= 0, np.arange(len(t)), -1)
     last = np.maximum.accumulate(idx)
     lane = np.where(last >= 0, lane_at[np.maximum(last, 0)], -1)
     slots = ref_xy[:, None, :] + slot_off[None]
     return Flight(t=t, s=s, ref_xy=ref_xy, lane=lane, slots=slots, pos=pos, vel=vel, acc=acc)
+
+
+def _interp_rows(times: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (G, …) values at ``times`` along axis 0."""
+    flat = values.reshape(len(grid), -1)
+    out = np.stack([np.interp(times, grid, flat[:, j]) for j in range(flat.shape[1])], axis=1)
+    return out.reshape(len(times), *values.shape[1:])
 
 
 def spray_flags(
@@ -504,15 +594,15 @@ def obstacle_clearance(field: Field, pos: np.ndarray) -> np.ndarray:
     return best.reshape(pos.shape[:-1])
 
 
-def min_separation(pos: np.ndarray) -> float:
-    """Smallest distance between any two drones at the same sample."""
+def closest_pair(pos: np.ndarray) -> tuple[float, int, int, int]:
+    """Smallest distance between two drones at one sample, and (sample, drone a, drone b)."""
     n = pos.shape[1]
     if n < 2:
-        return math.inf
-    rel = pos[:, :, None, :] - pos[:, None, :, :]
-    d = np.linalg.norm(rel, axis=-1)
+        return math.inf, 0, 0, 0
     iu = np.triu_indices(n, 1)
-    return float(d[:, iu[0], iu[1]].min())
+    d = np.linalg.norm(pos[:, iu[0], :] - pos[:, iu[1], :], axis=-1)  # (K, pairs)
+    k, pair = np.unravel_index(int(np.argmin(d)), d.shape)
+    return float(d[k, pair]), int(k), int(iu[0][pair]), int(iu[1][pair])
 
 
 def curvature_metrics(vel: np.ndarray, acc: np.ndarray, moving: float) -> tuple[float, float]:
@@ -548,9 +638,8 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     c, s = math.cos(lanes.heading), math.sin(lanes.heading)
     fwd, left = np.array([c, s]), np.array([-s, c])
     slot_off = offsets[:, 0:1] * fwd + offsets[:, 1:2] * left  # (N, 2) ENU
-    outward = np.sign(offsets[:, 1])[:, None] * left
     obs = build_obstacles(field, apf.clearance)
-    flight = fly_formation(route, v, slot_off, obs, apf_config(params), params.dt, outward)
+    flight = fly_formation(route, v, slot_off, obs, apf_config(params), params.dt)
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
     tol = params.spray_track_tolerance or params.spray_radius / 2
@@ -562,7 +651,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
 
     point_clearance = obstacle_clearance(field, pos)  # (K, N)
     clearance = float(point_clearance.min())
-    separation = min_separation(pos)
+    separation, k_sep, a_sep, b_sep = closest_pair(pos)
     if clearance < apf.clearance - 0.05:
         k, i = np.unravel_index(int(np.argmin(point_clearance)), point_clearance.shape)
         raise PlanningError(
@@ -570,8 +659,10 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
             f"(clearance {apf.clearance} m required)"
         )
     if params.drones > 1 and separation < apf.separation - 0.05:
+        x, y = pos[k_sep, a_sep]
         raise PlanningError(
-            f"drones come {separation:.2f} m apart (separation {apf.separation} m required)"
+            f"drones {a_sep} and {b_sep} come {separation:.2f} m apart at t={t[k_sep]:.1f} s "
+            f"near ({x:.1f}, {y:.1f}) (separation {apf.separation} m required)"
         )
 
     kappa, heading_change = curvature_metrics(vel, acc, moving=0.5)

@@ -17,8 +17,8 @@ def fly(cfg: ApfConfig, start, goal, seconds: float = 60.0, dt: float = 0.05) ->
     g = np.array([goal], float)
     out = []
     for _ in range(int(seconds / dt)):
-        step(state, g, np.zeros((1, 2)), obs, cfg, dt, np.zeros((1, 2)))
-        out.append(state.p[0].copy())
+        step(state, g, np.zeros((1, 2)), obs, cfg, dt)
+        out.append(state.p[0, 0].copy())
     return np.array(out)
 
 
@@ -78,5 +78,18 @@ def test_drones_repel_each_other_below_the_separation_reach() -> None:
     state = new_state(np.array([[-1.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2)), 0)
     goal = np.zeros((2, 2))
     for _ in range(2000):
-        step(state, goal, np.zeros((2, 2)), obs, cfg, 0.02, np.zeros((2, 2)))
-    assert np.linalg.norm(state.p[0] - state.p[1]) > 1.5
+        step(state, goal, np.zeros((2, 2)), obs, cfg, 0.02)
+    assert np.linalg.norm(state.p[0, 0] - state.p[0, 1]) > 1.5
+
+
+def test_formations_in_one_batch_do_not_see_each_other() -> None:
+    """Two formations flown as one batch behave as if flown alone."""
+    cfg = ApfConfig(v_max=5.0)
+    obs = one_obstacle()
+    alone = new_state(np.array([[-12.0, 0.5]]), np.zeros((1, 2)), 1)
+    both = new_state(np.array([[[-12.0, 0.5]], [[-12.0, 0.5]]]), np.zeros((2, 1, 2)), 1)
+    goal = np.array([[12.0, 0.0]])
+    for _ in range(400):
+        step(alone, goal, np.zeros((1, 2)), obs, cfg, 0.05)
+        step(both, np.stack([goal, goal]), np.zeros((2, 1, 2)), obs, cfg, 0.05)
+    assert np.allclose(both.p[0], alone.p[0]) and np.allclose(both.p[1], alone.p[0])

@@ -284,8 +284,11 @@ def test_local_to_geojson_round_trip_property(w, h, theta, dx, dy) -> None:
     f = field_from_spec(local(ring))
     assert f.area == pytest.approx(w * h, rel=1e-9)
     g = field_from_spec(f.to_geojson())
-    assert g.area == pytest.approx(w * h, rel=1e-6)
-    assert g.boundary.symmetric_difference(f.boundary).area < 1e-3
+    # The projection round trip is good to ~10 µm per vertex (a few km out): the area may
+    # move by that times the perimeter, however small the field.
+    slack = 2 * (w + h) * 1e-4
+    assert abs(g.area - w * h) <= slack
+    assert g.boundary.symmetric_difference(f.boundary).area <= slack
 
 
 # -- errors name the problem and where ------------------------------------------------------
