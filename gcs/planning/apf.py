@@ -226,99 +226,124 @@ def step(
 ) -> np.ndarray:
     """Advance every drone by ``dt``; returns the acceleration applied (B, N, 2).
 
-    ``goal`` and ``goal_velocity`` are (B, N, 2), or (N, 2) for a batch of one.
+    ``goal`` and ``goal_velocity`` are (B, N, 2), or (N, 2) for a batch of one. Terms that
+    cannot act (no drone in any zone, no pair within reach) are skipped: this runs for every
+    sample of every APF window.
     """
     p = state.p
     goal = goal.reshape(p.shape)
     goal_velocity = goal_velocity.reshape(p.shape)
-    f_pt = attraction(p, goal, cfg)
-    f = f_pt
+    e = goal - p
+    e_norm = np.sqrt((e * e).sum(axis=-1))[..., None]
+    f_pt = np.where(e_norm < cfg.formation_radius, cfg.a1, cfg.a2) * e
+    f_push = np.zeros_like(p)  # everything but the attraction
+    d = nrm = None
     if obstacles.count:
         d, nrm, centre = obstacles.distances(p)  # (B, N, M), (B, N, M, 2)
-        mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
-        f_po = mag[..., None] * nrm
-        f = f + f_po.sum(axis=2)
-        if cfg.use_loop and cfg.mu > 0:
-            choose_sides(state, d, centre, goal, goal_velocity, cfg)
-            f_pt_norm = np.linalg.norm(f_pt, axis=-1)[..., None]  # (B, N, 1)
-            f_p = f_pt[:, :, None, :] + f_po
-            proj = np.abs(np.einsum("bnmk,bnk->bnm", f_p, f_pt)) / np.maximum(f_pt_norm, 1e-9)
-            loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm)
-            # Only while the attraction points into the obstacle: once past it the drone is
-            # released to its goal instead of being carried round a second time.
-            into = np.einsum("bnmk,bnk->bnm", nrm, f_pt) < 0
-            active = (d < cfg.rho0) & (state.side != 0) & into
-            tangent = _perp(nrm) * state.side[..., None]
-            f = f + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(axis=2)
-    else:
-        d = np.zeros((*p.shape[:2], 0))
-        nrm = np.zeros((*p.shape[:2], 0, 2))
+        in_zone = d < cfg.rho0
+        if in_zone.any():
+            mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
+            f_po = mag[..., None] * nrm
+            f_push = f_push + f_po.sum(axis=2)
+            if cfg.use_loop and cfg.mu > 0:
+                choose_sides(state, d, centre, goal, goal_velocity, cfg)
+                f_pt_norm = np.sqrt((f_pt * f_pt).sum(axis=-1))[..., None]  # (B, N, 1)
+                f_p = f_pt[:, :, None, :] + f_po
+                proj = np.abs((f_p * f_pt[:, :, None, :]).sum(axis=-1)) / np.maximum(
+                    f_pt_norm, 1e-9
+                )
+                loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm)
+                # Only while the attraction points into the obstacle: once past it the drone
+                # is released to its goal instead of being carried round a second time.
+                into = (nrm * f_pt[:, :, None, :]).sum(axis=-1) < 0
+                active = in_zone & (state.side != 0) & into
+                tangent = _perp(nrm) * state.side[..., None]
+                f_push = f_push + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(2)
+        else:
+            state.side[d > HYSTERESIS * cfg.rho0] = 0
     n = p.shape[1]
     if n > 1 and cfg.b_sep > 0:
         rel = p[:, :, None, :] - p[:, None, :, :]  # (B, N, N, 2)
-        dist = np.sqrt(np.einsum("bnmk,bnmk->bnm", rel, rel))
+        dist = np.sqrt((rel * rel).sum(axis=-1))
         dist[:, np.arange(n), np.arange(n)] = np.inf
-        mag = repulsion_magnitude(dist - cfg.separation, cfg.separation_rho, cfg.b_sep)
-        f = f + (mag[..., None] * rel / np.maximum(dist, 1e-9)[..., None]).sum(axis=2)
+        if dist.min() < cfg.separation + cfg.separation_rho:
+            mag = repulsion_magnitude(dist - cfg.separation, cfg.separation_rho, cfg.b_sep)
+            f_push = f_push + (mag[..., None] * rel / np.maximum(dist, 1e-9)[..., None]).sum(2)
 
     # Arrival: the pull toward the goal never asks for more speed than a_brake can take off
     # within the remaining distance, so a drone settles on a goal instead of orbiting it.
     # Only the attraction is shaped; repulsion and loop force act in full.
     v_pull = cfg.gain * f_pt
-    e_norm = np.linalg.norm(goal - p, axis=-1, keepdims=True)
-    pull = np.linalg.norm(v_pull, axis=-1, keepdims=True)
+    pull = np.sqrt((v_pull * v_pull).sum(axis=-1))[..., None]
     arrive = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * e_norm) + cfg.a_max * dt
-    v_pull = np.where(pull > arrive, v_pull * (arrive / np.maximum(pull, 1e-12)), v_pull)
-    v_cmd = goal_velocity + v_pull + cfg.gain * (f - f_pt)
-    speed = np.linalg.norm(v_cmd, axis=-1, keepdims=True)
-    v_cmd = np.where(speed > cfg.v_max, v_cmd * (cfg.v_max / np.maximum(speed, 1e-12)), v_cmd)
-    if d.shape[-1]:
-        # Braking envelope: the speed toward each obstacle never exceeds what a_brake can stop
-        # before the grown surface.
-        v_cmd = _brake(v_cmd, d, nrm, cfg)
+    v_pull = v_pull * np.minimum(1.0, arrive / np.maximum(pull, 1e-12))
+    v_cmd = goal_velocity + v_pull + cfg.gain * f_push
+    speed = np.sqrt((v_cmd * v_cmd).sum(axis=-1))[..., None]
+    v_cmd = v_cmd * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-12))
+
+    def constrain(vel: np.ndarray) -> np.ndarray:
+        """The braking envelopes: toward obstacles, then between drones, then obstacles."""
+        if d is not None:
+            vel = _brake(vel, d, nrm, cfg, dt)
+        if n > 1:
+            braked = _brake_pairs(p, vel, cfg, dt)
+            if braked is not vel and d is not None:
+                braked = _brake(braked, d, nrm, cfg, dt)
+            vel = braked
+        return vel
+
+    # The speed toward each obstacle and each other drone never exceeds what a_brake can
+    # stop before the grown surface / the separation minimum.
+    v_cmd = constrain(v_cmd)
     v_old = state.v
     dv = v_cmd - v_old
-    dv_norm = np.linalg.norm(dv, axis=-1, keepdims=True)
+    dv_norm = np.sqrt((dv * dv).sum(axis=-1))[..., None]
     lim = cfg.a_max * dt
-    dv = np.where(dv_norm > lim, dv * (lim / np.maximum(dv_norm, 1e-12)), dv)
-    v_new = v_old + dv
-    if d.shape[-1]:
-        # The envelope comes first within the a_max budget: the braking correction is kept
-        # whole and the rest of the change shrunk to fit (|α·dv + c| = a_max·dt). Only if
-        # braking alone needs more than a_max does it exceed it.
-        alpha = np.ones((*dv.shape[:-1], 1))
-        for _ in range(3):  # the correction depends on α: a few fixed-point rounds
-            trial = v_old + alpha * dv
-            corr = _brake(trial, d, nrm, cfg) - trial
-            need = np.linalg.norm(corr, axis=-1) > 1e-12
-            if not need.any():
-                break
-            uu = np.einsum("...k,...k->...", dv, dv)
-            uc = np.einsum("...k,...k->...", dv, corr)
-            cc = np.einsum("...k,...k->...", corr, corr)
-            disc = np.maximum(uc**2 - uu * (cc - lim**2), 0.0)
-            root = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
-            alpha = np.minimum(alpha, np.where(need, root, 1.0)[..., None])
-        v_new = _brake(v_old + alpha * dv, d, nrm, cfg)
-    if n > 1:
-        v_new = _brake_pairs(p, v_new, cfg)
-        if d.shape[-1]:
-            v_new = _brake(v_new, d, nrm, cfg)
+    dv = dv * np.minimum(1.0, lim / np.maximum(dv_norm, 1e-12))
+    # The envelopes come first within the a_max budget: their correction is kept whole and
+    # the rest of the change shrunk to fit (|α·dv + c| = a_max·dt). Only if braking alone
+    # needs more than a_max does it exceed it.
+    alpha = np.ones((*dv.shape[:-1], 1))
+    for _ in range(3):  # the correction depends on α: a few fixed-point rounds
+        trial = v_old + alpha * dv
+        corr = constrain(trial) - trial
+        need = (corr * corr).sum(axis=-1) > 1e-24
+        if not need.any():
+            break
+        uu = (dv * dv).sum(axis=-1)
+        uc = (dv * corr).sum(axis=-1)
+        cc = (corr * corr).sum(axis=-1)
+        disc = np.maximum(uc**2 - uu * (cc - lim**2), 0.0)
+        root = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
+        alpha = np.minimum(alpha, np.where(need, root, 1.0)[..., None])
+    v_new = constrain(v_old + alpha * dv)
     state.p = p + 0.5 * (v_old + v_new) * dt
     state.v = v_new
     return (v_new - v_old) / dt
 
 
-def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig) -> np.ndarray:
-    """Remove any speed toward an obstacle beyond √(2·a_brake·(d − d_stop)).
+def envelope(gap: np.ndarray, a: float, dt: float) -> np.ndarray:
+    """Largest closing speed that braking at ``a`` can still stop within ``gap`` metres.
+
+    The discrete-time form of √(2·a·gap): the speed ``u`` must satisfy
+    ``u² ≤ 2a(gap − u·dt)`` after the step it is held for, so ``u = −a·dt + √((a·dt)² + 2a·gap)``.
+    """
+    adt = a * dt
+    return -adt + np.sqrt(adt * adt + 2.0 * a * np.maximum(gap, 0.0))
+
+
+def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: float) -> np.ndarray:
+    """Remove any speed toward an obstacle beyond the braking envelope of ``d − d_stop``.
 
     All obstacles at once: corrections add up, which errs on the safe side where two zones
     overlap.
     """
-    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * np.maximum(d - D_STOP, 0.0))
-    toward = -np.einsum("...k,...mk->...m", v, nrm)
+    allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
+    toward = -(v[..., None, :] * nrm).sum(axis=-1)
     excess = np.maximum(toward - allowed, 0.0)
-    return v + np.einsum("...m,...mk->...k", excess, nrm)
+    if not excess.any():
+        return v
+    return v + (excess[..., None] * nrm).sum(axis=-2)
 
 
 @functools.cache
@@ -326,8 +351,8 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
-def _brake_pairs(p: np.ndarray, v: np.ndarray, cfg: ApfConfig) -> np.ndarray:
-    """Each pair's closing speed within √(2·a_brake·(d − s_min − d_stop)), shared equally.
+def _brake_pairs(p: np.ndarray, v: np.ndarray, cfg: ApfConfig, dt: float) -> np.ndarray:
+    """Each pair's closing speed within the envelope of ``d − s_min − d_stop``, shared equally.
 
     The drone-to-drone twin of the obstacle envelope: two drones that each honour a_max/2
     of braking along their line of sight can always stop before the separation minimum.
@@ -336,8 +361,7 @@ def _brake_pairs(p: np.ndarray, v: np.ndarray, cfg: ApfConfig) -> np.ndarray:
     rel = p[:, i] - p[:, k]  # (B, P, 2)
     dist = np.linalg.norm(rel, axis=-1)
     u = rel / np.maximum(dist, 1e-9)[..., None]  # from k to i
-    gap = np.maximum(dist - cfg.separation - D_STOP, 0.0)
-    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * gap)
+    allowed = envelope(dist - cfg.separation - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
     closing = -np.einsum("bpk,bpk->bp", v[:, i] - v[:, k], u)
     excess = np.maximum(closing - allowed, 0.0)
     if not excess.any():

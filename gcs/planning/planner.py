@@ -6,7 +6,7 @@ Pipeline (pure; no I/O):
 2. Route of the band centre: lanes joined by semicircles of radius ``B/2`` between lanes of one
    cell, straight transits between cells, resampled every ``ds`` metres of arc length.
 3. Speed profile along the route: ``v ≤ speed`` and ``v ≤ √(a_n/κ)``, accelerations
-   ``a_t``, ``a_n ≤ a_max/√2`` so ``|a| ≤ a_max``; the forward/backward passes
+   ``a_t``, ``a_n ≤ 0.65·a_max`` so ``|a| ≤ a_max`` with margin for the sampling of κ; the forward/backward passes
    ``v²ᵢ₊₁ ≤ v²ᵢ + 2a_t·ds`` are solved in closed form on the uniform grid as running minima
    (``v²ᵢ = 2a_t·ds·i + minⱼ≤ᵢ(limⱼ − 2a_t·ds·j)``), so no Python loop over route points.
 4. Formation slots: route reference + lane-frame offsets (``gcs.planning.formation``).
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from gcs.planning.apf import ApfConfig, Obstacles, new_state, step
+from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, step
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
 from gcs.planning.formation import band_width, formation_offsets, swath_width
 from gcs.planning.lanes import LanePlan, plan_lanes
@@ -67,7 +67,7 @@ class Route:
     xy: np.ndarray  # (S, 2)
     s: np.ndarray  # (S,)
     tangent: np.ndarray  # (S, 2)
-    curvature: np.ndarray  # (S,) 1/m (unsigned)
+    curvature: np.ndarray  # (S,) 1/m, signed: positive turning left (counter-clockwise)
     lane: np.ndarray  # (S,) lane index, −1 on connectors
     turns: int
 
@@ -134,14 +134,25 @@ def build_route(lanes: LanePlan) -> Route:
     tangent = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     ds = s[1] - s[0] if n > 1 else 1.0
-    curvature = np.abs(np.gradient(heading)) / ds
+    curvature = np.gradient(heading) / ds
     return Route(xy=xy, s=s, tangent=tangent, curvature=curvature, lane=lane, turns=turns)
 
 
+PROFILE_SHARE = 0.65  # a_t, a_n ≤ 0.65·a_max: |a| ≤ 0.92·a_max, slack for κ's sampling
+
+
 def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
-    """Fastest speed along the route within v_max, a_t and a_n (both ≤ a_max/√2)."""
-    a_part = a_max / math.sqrt(2.0)
-    lim = np.minimum(v_max, np.sqrt(a_part / np.maximum(route.curvature, 1e-9))) ** 2
+    """Fastest speed along the route within v_max, a_t and a_n (both ≤ PROFILE_SHARE·a_max).
+
+    Both limits are applied sample by sample, so where a lane meets a turn the two add up over
+    one sample; the share keeps the sum under a_max.
+    """
+    a_part = PROFILE_SHARE * a_max
+    # Curvature grown by two samples each way: a turn's speed is reached before it begins,
+    # so braking into it and turning do not fall in the same step.
+    k = np.abs(route.curvature)
+    k = np.max(np.stack([np.roll(k, r) for r in (-2, -1, 0, 1, 2)]), axis=0)
+    lim = np.minimum(v_max, np.sqrt(a_part / np.maximum(k, 1e-9))) ** 2
     lim[0] = lim[-1] = 0.0
     ds = route.s[1] - route.s[0]
     i = np.arange(len(lim))
@@ -225,7 +236,7 @@ class SlotReach:
 
 
 def slot_reach(
-    route: Route, v: np.ndarray, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig
+    route: Route, v: np.ndarray, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig, dt: float
 ) -> SlotReach:
     """APF windows and, per drone, the next route point whose slot is clear of obstacles.
 
@@ -244,7 +255,7 @@ def slot_reach(
     d, nrm, _ = obs.distances(pts.reshape(-1, 2))
     vel = np.repeat((v[:, None] * route.tangent)[:, None, :], n, axis=1).reshape(-1, 2)
     toward = -np.einsum("pmk,pk->pm", nrm, vel)
-    allowed = np.sqrt(2.0 * cfg.brake_fraction * cfg.a_max * np.maximum(d - 0.05, 0.0))
+    allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
     near = (d < cfg.rho0 * 1.3) | (toward > 0.9 * allowed)
     hit = near.any(axis=1).reshape(s_count, n).any(axis=1)
     blocked = (d < 0.0).any(axis=1).reshape(s_count, n)
@@ -313,7 +324,7 @@ def fly_windows(
     b_count, n = len(windows), slot_off.shape[0]
     if b_count == 0:
         return []
-    a_t = cfg.a_max / math.sqrt(2.0)
+    a_t = PROFILE_SHARE * cfg.a_max
     ds = route.s[1] - route.s[0]
     last = len(route.s) - 1
     s_end_route = float(route.s[-1])
@@ -413,7 +424,7 @@ def fly_formation(
     dtau = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
     tau = np.concatenate([[0.0], np.cumsum(dtau)])  # profile time at each route sample
     s_end = float(route.s[-1])
-    reach = slot_reach(route, v, slot_off, obs, cfg)
+    reach = slot_reach(route, v, slot_off, obs, cfg, dt)
 
     windows = list(reach.windows)
     while True:
@@ -437,15 +448,16 @@ def fly_formation(
         t_stop = float(np.interp(until_s, route.s, tau)) + offset
         times = np.arange(from_t, t_stop + 1e-9, dt)
         if len(times):
-            s = np.interp(times - offset, tau, route.s)
+            s, sp, a_t = profile_at(times - offset, route, v, tau)
             xy, tan, _ = _route_at(route, s)
-            sp = np.interp(s, route.s, v)
-            vel = np.repeat((sp[:, None] * tan)[:, None, :], n, axis=1)
+            k = np.minimum((s / ds).astype(int), len(route.s) - 1)
+            # Exact acceleration of the profile: a_t along the path, v²κ across it.
+            acc = a_t[:, None] * tan + (sp**2 * route.curvature[k])[:, None] * _left(tan)
             ts.append(times)
             ss.append(s)
             poss.append(xy[:, None, :] + slot_off[None])
-            vels.append(vel)
-            accs.append(np.full_like(vel, np.nan))  # from the velocity, below
+            vels.append(np.repeat((sp[:, None] * tan)[:, None, :], n, axis=1))
+            accs.append(np.repeat(acc[:, None, :], n, axis=1))
             return float(times[-1]) + dt
         return from_t
 
@@ -477,13 +489,33 @@ def fly_formation(
     pos = np.concatenate(poss)
     vel = np.concatenate(vels)
     acc = np.concatenate(accs)
-    acc = np.where(np.isnan(acc), np.gradient(vel, dt, axis=0), acc)
     ref_xy, _, lane_at = _route_at(route, s)
     idx = np.where(lane_at >= 0, np.arange(len(t)), -1)
     last = np.maximum.accumulate(idx)
     lane = np.where(last >= 0, lane_at[np.maximum(last, 0)], -1)
     slots = ref_xy[:, None, :] + slot_off[None]
     return Flight(t=t, s=s, ref_xy=ref_xy, lane=lane, slots=slots, pos=pos, vel=vel, acc=acc)
+
+
+def profile_at(
+    times: np.ndarray, route: Route, v: np.ndarray, tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arc length, speed and tangential acceleration of the speed profile at ``times``.
+
+    Between route samples the profile has constant acceleration ``(v²ᵢ₊₁ − v²ᵢ)/(2·ds)``
+    (that is what ``τ`` was built from), so position and speed are exact and consistent.
+    """
+    i = np.clip(np.searchsorted(tau, times, side="right") - 1, 0, len(tau) - 2)
+    ds = route.s[1] - route.s[0]
+    a = (v[i + 1] ** 2 - v[i] ** 2) / (2.0 * ds)
+    tt = np.clip(times - tau[i], 0.0, tau[i + 1] - tau[i])
+    s = route.s[i] + v[i] * tt + 0.5 * a * tt**2
+    return s, v[i] + a * tt, a
+
+
+def _left(u: np.ndarray) -> np.ndarray:
+    """Unit vectors (…, 2) turned 90° counter-clockwise."""
+    return np.stack([-u[..., 1], u[..., 0]], axis=-1)
 
 
 def _interp_rows(times: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -45,9 +45,10 @@ def check_invariants(field: Field, plan: Plan) -> None:
         on = t.position[t.spray, :2]
         if len(on):
             assert shapely.contains_xy(region.buffer(1e-6), on[:, 0], on[:, 1]).all()
-        # Within v_max and (up to the sampling of the braking override) a_max.
+        # Within v_max, and a_max but where braking alone needs more (rare, ≤ 10 %).
         speed = np.linalg.norm(t.velocity, axis=1)
         assert speed.max() <= params.v_max + 1e-3
+        assert np.linalg.norm(t.acceleration, axis=1).max() <= 1.1 * params.max_accel
         assert np.all(np.diff(t.t) > 0)
 
 
@@ -82,6 +83,12 @@ def test_paper_field_plan_is_safe_and_covers_every_lane(paper) -> None:
     m = plan.metrics
     assert m.min_obstacle_clearance_m >= effective_apf(plan.params).clearance - 0.05
     assert 200.0 < m.spray_phase_time_s < 300.0
+    for t in plan.trajectories():
+        assert np.linalg.norm(t.acceleration, axis=1).max() <= 1.02 * plan.params.max_accel
+        # Samples are consistent: position advances by the mean velocity of each step.
+        v_fd = np.diff(t.position, axis=0) / np.diff(t.t)[:, None]
+        v_mid = 0.5 * (t.velocity[1:] + t.velocity[:-1])
+        assert np.linalg.norm(v_fd - v_mid, axis=1).max() < 0.15
 
 
 def test_plan_round_trips_through_json_and_lonlat_matches_xy(paper) -> None:
