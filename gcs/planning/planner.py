@@ -6,9 +6,10 @@ Pipeline (pure; no I/O):
 2. Route of the band centre: lanes joined by semicircles of radius ``B/2`` between lanes of one
    cell, straight transits between cells, resampled every ``ds`` metres of arc length.
 3. Speed profile along the route: ``v ≤ speed`` and ``v ≤ √(a_n/κ)``, accelerations
-   ``a_t``, ``a_n ≤ 0.65·a_max`` so ``|a| ≤ a_max`` with margin for the sampling of κ; the forward/backward passes
-   ``v²ᵢ₊₁ ≤ v²ᵢ + 2a_t·ds`` are solved in closed form on the uniform grid as running minima
-   (``v²ᵢ = 2a_t·ds·i + minⱼ≤ᵢ(limⱼ − 2a_t·ds·j)``), so no Python loop over route points.
+   ``a_t``, ``a_n ≤ 0.65·a_max`` so ``|a| ≤ a_max`` with margin for the sampling of κ; the
+   forward/backward passes ``v²ᵢ₊₁ ≤ v²ᵢ + 2a_t·ds`` are solved in closed form on the uniform
+   grid as running minima (``v²ᵢ = 2a_t·ds·i + minⱼ≤ᵢ(limⱼ − 2a_t·ds·j)``), so no Python loop
+   over route points.
 4. Formation slots: route reference + lane-frame offsets (``gcs.planning.formation``).
 5. APF (``gcs.planning.apf``) only where it can act: a window opens when any slot comes within
    an obstacle's zone (or inside the braking envelope) and closes when every drone is back on
