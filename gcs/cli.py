@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from gcs.planning.field import FieldError, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import PlanningError, plan_field
+from gcs.planning.planner import PlanningError, plan_field, predict_coverage
 
 
 def _params(args: argparse.Namespace) -> PlanParams:
@@ -23,6 +23,7 @@ def _params(args: argparse.Namespace) -> PlanParams:
         "lane_heading_deg": args.heading,
         "headland": args.headland,
         "apf_preset": args.apf,
+        "fill_gaps": args.fill_gaps or None,
     }
     return PlanParams(**{k: v for k, v in fields.items() if v is not None})
 
@@ -40,7 +41,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         return 2
     try:
         field = load_field_spec(args.field)
-        plan = plan_field(field, _params(args))
+        plan = predict_coverage(field, plan_field(field, _params(args)))
     except (FieldError, ValidationError, PlanningError, ValueError, OSError) as exc:
         print(f"gcs plan: {args.field}: {exc}", file=sys.stderr)
         return 2
@@ -53,6 +54,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         f"in {m.cell_count} cell(s), spray phase {m.spray_phase_time_s:.1f} s, predicted "
         f"operation {m.predicted_operation_time_s:.1f} s, min clearance "
         f"{m.min_obstacle_clearance_m:.2f} m, min separation {m.min_separation_m:.2f} m, "
+        f"predicted missed {m.predicted_missed_pct:.2f} % and over-sprayed "
+        f"{m.predicted_over_sprayed_pct:.2f} %, "
         f"planned in {m.planning_time_s * 1000:.0f} ms → {out}"
     )
     if args.svg:
@@ -77,6 +80,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         heading=None,
         headland=None,
         apf=None,
+        fill_gaps=False,
     )
     return cmd_plan(ns)
 
@@ -94,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heading", type=float, help="lane direction [deg from east, CCW]")
     p.add_argument("--headland", type=float, help="lane inset from the boundary [m]")
     p.add_argument("--apf", choices=["default", "paper"], help="APF gain preset")
+    p.add_argument(
+        "--fill-gaps",
+        action="store_true",
+        help="pump on off-lane where it sprays ground no other pass covers",
+    )
     p.add_argument("--out", default="plan.json", help="plan JSON to write")
     p.add_argument("--svg", help="picture to write (.svg or .png)")
     p.add_argument("--schema", help="also write the plan's JSON Schema here")

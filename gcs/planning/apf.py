@@ -82,7 +82,7 @@ class ApfConfig:
     v_max: float = 6.0
     a_max: float = 2.0
     brake_fraction: float = 0.8
-    ambiguity: float = 0.15  # rad
+    ambiguity: float = 0.02  # rad
     use_loop: bool = True
 
 

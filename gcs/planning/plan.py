@@ -74,6 +74,9 @@ class PlanParams(BaseModel):
         None, gt=0, description="pump off beyond this cross-track error [m]; default r/2"
     )
     min_spray_on: float = Field(0.5, ge=0, description="shortest pump-on interval [s]")
+    fill_gaps: bool = Field(
+        False, description="pump on off-lane where it sprays ground no other pass covers"
+    )
     dt: float = Field(0.1, gt=0, le=1.0, description="sample step of the trajectories [s]")
     apf_preset: Literal["default", "paper"] = "default"
     apf: ApfParams = Field(default_factory=ApfParams)
@@ -152,6 +155,12 @@ class PlanMetrics(BaseModel):
     min_separation_m: float
     spray_phase_time_s: float
     predicted_operation_time_s: float
+    predicted_missed_pct: float | None = Field(
+        None, description="sprayable area no pass covers, % (see planner.predict_coverage)"
+    )
+    predicted_over_sprayed_pct: float | None = Field(
+        None, description="sprayable area two or more passes cover, %"
+    )
     sprayable_area_m2: float
     headland_area_m2: float
     lane_count: int

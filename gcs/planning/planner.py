@@ -30,7 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from scipy import ndimage
 
+from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, step
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
 from gcs.planning.formation import band_width, formation_offsets, swath_width
@@ -50,6 +52,10 @@ ROUTE_DS = 0.25  # m between route samples
 APF_SUBSTEPS = 1  # APF integration steps per output sample
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
+RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the obstacle
+COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
+FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
+FILL_OVERLAP = 0.3  # … and the most of it already sprayed
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
 
@@ -329,7 +335,7 @@ def fly_windows(
     ds = route.s[1] - route.s[0]
     last = len(route.s) - 1
     s_end_route = float(route.s[-1])
-    runout = math.ceil((cfg.rho0 + cfg.v_max**2 / (4.0 * cfg.a_max)) / ds)
+    runout = math.ceil(RUNOUT / ds)
     s = np.array([w[0] for w in windows], float)
     s_stop = np.array([w[1] for w in windows], float)
     sdot = np.interp(s, route.s, v)
@@ -576,6 +582,47 @@ def spray_flags(
     return ok
 
 
+def fill_gaps(
+    grid: CoverageGrid,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    flags: np.ndarray,
+    sprayable: shapely.Geometry,
+    params: PlanParams,
+    min_run: int,
+) -> np.ndarray:
+    """Switch the pump on where a drone off its lane would spray ground nobody else sprays.
+
+    Round obstacles, drones leave their lanes and the lane rule keeps their pumps off; the
+    ring round the obstacle and the lane stretches behind it would stay unsprayed. With the
+    planned passes stamped on the grid, a pump-off sample (inside the sprayable region,
+    moving at half the spray speed or more) is switched on when at least ``FILL_GAIN`` of its
+    spray disc is unsprayed and at most ``FILL_OVERLAP`` already sprayed.
+    """
+    count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)
+    res = grid.resolution
+    rr = int(np.ceil(params.spray_radius / res))
+    yy, xx = np.mgrid[-rr : rr + 1, -rr : rr + 1] * res
+    disc = (xx * xx + yy * yy <= params.spray_radius**2).astype(float)
+    disc /= disc.sum()
+    todo = ndimage.convolve((grid.sprayable & (count == 0)).astype(float), disc, mode="constant")
+    done = ndimage.convolve((count >= 1).astype(float), disc, mode="constant")
+    speed = np.linalg.norm(vel, axis=-1)
+    cand = ~flags & (speed >= 0.5 * params.speed)
+    if not cand.any():
+        return flags
+    rc = grid.cell_of(pos[cand])
+    ny, nx = grid.shape
+    ok = (rc[:, 0] >= 0) & (rc[:, 0] < ny) & (rc[:, 1] >= 0) & (rc[:, 1] < nx)
+    r, c = np.clip(rc[:, 0], 0, ny - 1), np.clip(rc[:, 1], 0, nx - 1)
+    gain = ok & (todo[r, c] >= FILL_GAIN) & (done[r, c] <= FILL_OVERLAP)
+    pts = pos[cand]
+    gain &= shapely.contains_xy(sprayable, pts[:, 0], pts[:, 1])
+    out = flags.copy()
+    out[cand] = gain
+    return drop_short_runs(out, min_run)
+
+
 def drop_short_runs(flags: np.ndarray, min_samples: int) -> np.ndarray:
     """Remove on-runs shorter than ``min_samples`` from each column of ``flags``."""
     out = flags.copy()
@@ -680,7 +727,11 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     flags = spray_flags(
         pos, vel, flight.lane, lanes, offsets[:, 1], sprayable, tol, params.spray_radius
     )
-    flags = drop_short_runs(flags, math.ceil(params.min_spray_on / params.dt))
+    min_run = math.ceil(params.min_spray_on / params.dt)
+    flags = drop_short_runs(flags, min_run)
+    if params.fill_gaps:
+        grid = CoverageGrid.from_region(field.sprayable(), COVERAGE_RESOLUTION)
+        flags = fill_gaps(grid, pos, vel, flags, sprayable, params, min_run)
 
     point_clearance = obstacle_clearance(field, pos)  # (K, N)
     clearance = float(point_clearance.min())
@@ -702,7 +753,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     path_len = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)
     start_xy, end_xy = pos[0].mean(axis=0), pos[-1].mean(axis=0)
     h = params.spray_height
-    predicted = (
+    operation_time = (
         h / TAKEOFF_SPEED
         + float(np.hypot(*start_xy)) / params.speed
         + float(t[-1])
@@ -748,7 +799,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         min_obstacle_clearance_m=round(clearance, 3) if math.isfinite(clearance) else 1e9,
         min_separation_m=round(separation, 3) if math.isfinite(separation) else 1e9,
         spray_phase_time_s=round(float(t[-1]), 2),
-        predicted_operation_time_s=round(predicted, 1),
+        predicted_operation_time_s=round(operation_time, 1),
         sprayable_area_m2=round(float(field.sprayable().area), 1),
         headland_area_m2=round(lanes.headland_area, 1),
         lane_count=len(lanes.lanes),
@@ -785,3 +836,24 @@ def _yaw(vel: np.ndarray) -> np.ndarray:
 
 def _r(a: np.ndarray, nd: int) -> list[float]:
     return np.round(np.asarray(a, dtype=float), nd).tolist()
+
+
+def predict_coverage(field: Field, plan: Plan, resolution: float = COVERAGE_RESOLUTION) -> Plan:
+    """The plan with its predicted missed and over-sprayed shares filled in.
+
+    What flying the plan exactly would leave, on a grid of ``resolution`` metres; kept out of
+    :func:`plan_field` because it costs more than planning the paper's field does.
+    """
+    grid = CoverageGrid.from_region(field.sprayable(), resolution)
+    trajs = plan.trajectories()
+    count = passes_per_cell(
+        grid, [t.position for t in trajs], [t.spray for t in trajs], plan.params.spray_radius
+    )
+    fig = figures(grid, count)
+    metrics = plan.metrics.model_copy(
+        update={
+            "predicted_missed_pct": round(fig.missed_pct, 3),
+            "predicted_over_sprayed_pct": round(fig.over_sprayed_pct, 3),
+        }
+    )
+    return plan.model_copy(update={"metrics": metrics})

@@ -12,7 +12,7 @@ from shapely.geometry import box
 
 from gcs.planning.field import CircleObstacle, Field, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import effective_apf, plan_field, sprayable_region
+from gcs.planning.planner import effective_apf, plan_field, predict_coverage, sprayable_region
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 
@@ -89,6 +89,18 @@ def test_paper_field_plan_is_safe_and_covers_every_lane(paper) -> None:
         v_fd = np.diff(t.position, axis=0) / np.diff(t.t)[:, None]
         v_mid = 0.5 * (t.velocity[1:] + t.velocity[:-1])
         assert np.linalg.norm(v_fd - v_mid, axis=1).max() < 0.15
+
+
+def test_predicted_coverage_is_filled_in_and_bounded(paper) -> None:
+    field, plan = paper
+    assert plan.metrics.predicted_missed_pct is None  # not part of planning itself
+    m = predict_coverage(field, plan).metrics
+    # Today's figures on the paper's field are ~4.4 % missed (round the obstacles) and ~0.6 %
+    # over-sprayed: guard against regressions; the coverage work is tracked in its issues.
+    assert 0.0 < m.predicted_missed_pct < 5.5
+    assert 0.0 <= m.predicted_over_sprayed_pct < 1.5
+    with_fill = predict_coverage(field, plan_field(field, PlanParams(fill_gaps=True))).metrics
+    assert with_fill.predicted_missed_pct < m.predicted_missed_pct
 
 
 def test_plan_round_trips_through_json_and_lonlat_matches_xy(paper) -> None:
