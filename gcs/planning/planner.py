@@ -49,7 +49,7 @@ from gcs.planning.plan import (
 )
 
 ROUTE_DS = 0.25  # m between route samples
-APF_SUBSTEPS = 1  # APF integration steps per output sample
+APF_STEP = 0.1  # s: the APF's integration step (windows are resampled onto the plan's dt)
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
 RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the obstacle
@@ -346,32 +346,30 @@ def fly_windows(
         obs.count,
     )
     goal_idx = np.zeros((b_count, n), dtype=int)
-    sub = dt / APF_SUBSTEPS
+    sub = dt
     rec_s, rec_p, rec_v, rec_a = [], [], [], []
     done_at = np.full(b_count, -1)
     for k_out in range(int(max_seconds / dt)):
-        acc = np.zeros((b_count, n, 2))
-        for _ in range(APF_SUBSTEPS):
-            # Explicit Euler on (s, drones): goals at the start of the substep, then both
-            # advance, so a drone on its slot stays exactly on it.
-            xy, tan, _ = _route_at(route, s)
-            k = np.minimum((s / ds).astype(int), last)
-            nxt = next_free[k]  # (B, N)
-            want = np.where(nxt > k[:, None], np.minimum(nxt + runout, last), k[:, None])
-            np.maximum(goal_idx, want, out=goal_idx)
-            blocked = goal_idx > k[:, None]
-            slot = xy[:, None, :] + slot_off[None]
-            goal = np.where(blocked[..., None], route.xy[goal_idx] + slot_off[None], slot)
-            slot_vel = (sdot[:, None] * tan)[:, None, :]
-            gvel = np.where(blocked[..., None], 0.0, slot_vel)
-            acc += step(state, goal, gvel, obs, cfg, sub)
-            behind = np.einsum("bnk,bk->bn", goal - state.p, tan) + (sdot * sub)[:, None]
-            lag = np.where(blocked, -np.inf, behind).max(axis=1)
-            g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
-            profile = np.interp(s, route.s, v)
-            sdot = np.minimum(np.maximum(profile * g, sdot - a_t * sub), sdot + a_t * sub)
-            sdot = np.minimum(sdot, profile)
-            s = np.minimum(s + sdot * sub, s_end_route)
+        # Explicit Euler on (s, drones): goals at the start of the step, then both
+        # advance, so a drone on its slot stays exactly on it.
+        xy, tan, _ = _route_at(route, s)
+        k = np.minimum((s / ds).astype(int), last)
+        nxt = next_free[k]  # (B, N)
+        want = np.where(nxt > k[:, None], np.minimum(nxt + runout, last), k[:, None])
+        np.maximum(goal_idx, want, out=goal_idx)
+        blocked = goal_idx > k[:, None]
+        slot = xy[:, None, :] + slot_off[None]
+        goal = np.where(blocked[..., None], route.xy[goal_idx] + slot_off[None], slot)
+        slot_vel = (sdot[:, None] * tan)[:, None, :]
+        gvel = np.where(blocked[..., None], 0.0, slot_vel)
+        acc = step(state, goal, gvel, obs, cfg, sub)
+        behind = np.einsum("bnk,bk->bn", goal - state.p, tan) + (sdot * sub)[:, None]
+        lag = np.where(blocked, -np.inf, behind).max(axis=1)
+        g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
+        profile = np.interp(s, route.s, v)
+        sdot = np.minimum(np.maximum(profile * g, sdot - a_t * sub), sdot + a_t * sub)
+        sdot = np.minimum(sdot, profile)
+        s = np.minimum(s + sdot * sub, s_end_route)
         xy, tan, _ = _route_at(route, s)
         slot = xy[:, None, :] + slot_off[None]
         slot_vel = (sdot[:, None] * tan)[:, None, :]
@@ -387,7 +385,7 @@ def fly_windows(
         rec_s.append(s.copy())
         rec_p.append(p_rec)
         rec_v.append(v_rec)
-        rec_a.append(acc / APF_SUBSTEPS)
+        rec_a.append(acc)
         done_at[finished] = k_out
         if (done_at >= 0).all():
             break
@@ -431,11 +429,12 @@ def fly_formation(
     dtau = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9)
     tau = np.concatenate([[0.0], np.cumsum(dtau)])  # profile time at each route sample
     s_end = float(route.s[-1])
-    reach = slot_reach(route, v, slot_off, obs, cfg, dt)
+    h = APF_STEP  # the APF integrates at its own step; its samples are resampled onto dt
+    reach = slot_reach(route, v, slot_off, obs, cfg, h)
 
     windows = list(reach.windows)
     while True:
-        flown = fly_windows(windows, route, v, slot_off, reach.next_free, obs, cfg, dt)
+        flown = fly_windows(windows, route, v, slot_off, reach.next_free, obs, cfg, h)
         merged, overlap = [], False
         for w, f in zip(windows, flown, strict=True):
             if merged and w[0] < merged[-1][2]:
@@ -473,7 +472,7 @@ def fly_formation(
         # The window's own clock: its start state sits between two output samples, at
         # t0 = τ(s_start) + offset; its samples follow every dt from there.
         t0 = float(np.interp(f.s_start, route.s, tau)) + offset
-        w_t = t0 + dt * np.arange(1, len(f.s) + 1)
+        w_t = t0 + h * np.arange(1, len(f.s) + 1)
         times = np.arange(t_next, w_t[-1] + 1e-9, dt)
         grid_s = np.concatenate([[f.s_start], f.s])
         grid_t = np.concatenate([[t0], w_t])
