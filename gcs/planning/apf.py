@@ -281,12 +281,14 @@ def step(
     speed = np.sqrt((v_cmd * v_cmd).sum(axis=-1))[..., None]
     v_cmd = v_cmd * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-12))
 
+    pair_brake = _pair_brake(p, cfg, dt) if n > 1 else None
+
     def constrain(vel: np.ndarray) -> np.ndarray:
         """The braking envelopes: toward obstacles, then between drones, then obstacles."""
         if d is not None:
             vel = _brake(vel, d, nrm, cfg, dt)
-        if n > 1:
-            braked = _brake_pairs(p, vel, cfg, dt)
+        if pair_brake is not None:
+            braked = pair_brake(vel)
             if braked is not vel and d is not None:
                 braked = _brake(braked, d, nrm, cfg, dt)
             vel = braked
@@ -347,27 +349,33 @@ def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: fl
 
 
 @functools.cache
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.triu_indices(n, 1)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pair indices (i < k) and the (N, P) matrix spreading a pair's push onto both drones."""
+    i, k = np.triu_indices(n, 1)
+    spread = np.zeros((n, len(i)))
+    spread[i, np.arange(len(i))] = 0.5
+    spread[k, np.arange(len(i))] = -0.5
+    return i, k, spread
 
 
-def _brake_pairs(p: np.ndarray, v: np.ndarray, cfg: ApfConfig, dt: float) -> np.ndarray:
-    """Each pair's closing speed within the envelope of ``d − s_min − d_stop``, shared equally.
+def _pair_brake(p: np.ndarray, cfg: ApfConfig, dt: float):
+    """The pair envelope for positions ``p`` (B, N, 2): a function of velocities.
 
-    The drone-to-drone twin of the obstacle envelope: two drones that each honour a_max/2
-    of braking along their line of sight can always stop before the separation minimum.
+    Each pair's closing speed stays within the envelope of ``d − s_min − d_stop``, shared
+    equally: the drone-to-drone twin of the obstacle envelope. The geometry is computed once
+    per step; the returned function is applied to each candidate velocity.
     """
-    i, k = _pairs(p.shape[1])
+    i, k, spread = _pairs(p.shape[1])
     rel = p[:, i] - p[:, k]  # (B, P, 2)
-    dist = np.linalg.norm(rel, axis=-1)
+    dist = np.sqrt((rel * rel).sum(axis=-1))
     u = rel / np.maximum(dist, 1e-9)[..., None]  # from k to i
     allowed = envelope(dist - cfg.separation - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
-    closing = -np.einsum("bpk,bpk->bp", v[:, i] - v[:, k], u)
-    excess = np.maximum(closing - allowed, 0.0)
-    if not excess.any():
-        return v
-    out = v.copy()
-    push = 0.5 * excess[..., None] * u
-    np.add.at(out, (slice(None), i), push)
-    np.add.at(out, (slice(None), k), -push)
-    return out
+
+    def apply(v: np.ndarray) -> np.ndarray:
+        closing = -((v[:, i] - v[:, k]) * u).sum(axis=-1)
+        excess = np.maximum(closing - allowed, 0.0)
+        if not excess.any():
+            return v
+        return v + np.einsum("np,bpk->bnk", spread, excess[..., None] * u)
+
+    return apply

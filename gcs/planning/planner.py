@@ -772,7 +772,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
                 index=i,
                 role="leader" if i == 0 else "follower",
                 offset=(float(offsets[i, 0]), float(offsets[i, 1])),
-                samples=Samples(
+                samples=Samples.model_construct(  # built here from floats: no re-validation
                     t=_r(t, 3),
                     x=_r(pos[:, i, 0], 4),
                     y=_r(pos[:, i, 1], 4),
