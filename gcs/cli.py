@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -26,6 +27,10 @@ def _params(args: argparse.Namespace) -> PlanParams:
         "fill_gaps": args.fill_gaps or None,
     }
     return PlanParams(**{k: v for k, v in fields.items() if v is not None})
+
+
+def _metres(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f} m"
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -53,7 +58,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         f"planned {plan.field_name or args.field}: {len(plan.drones)} drones, {m.lane_count} lanes "
         f"in {m.cell_count} cell(s), spray phase {m.spray_phase_time_s:.1f} s, predicted "
         f"operation {m.predicted_operation_time_s:.1f} s, min clearance "
-        f"{m.min_obstacle_clearance_m:.2f} m, min separation {m.min_separation_m:.2f} m, "
+        f"{_metres(m.min_obstacle_clearance_m)}, min separation {_metres(m.min_separation_m)}, "
         f"predicted missed {m.predicted_missed_pct:.2f} % and over-sprayed "
         f"{m.predicted_over_sprayed_pct:.2f} %, "
         f"planned in {m.planning_time_s * 1000:.0f} ms → {out}"
@@ -112,12 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out", help="directory for the demo's files")
     d.set_defaults(func=cmd_demo)
 
-    try:
-        from gcs import cli_simulate
-    except ImportError:  # the control layer is optional until it lands
-        cli_simulate = None
-    if cli_simulate is not None:
-        cli_simulate.register(sub)
+    for name in ("cli_simulate", "cli_sim"):
+        try:
+            module = importlib.import_module(f"gcs.{name}")
+        except ModuleNotFoundError as exc:  # that layer has not landed yet
+            if exc.name != f"gcs.{name}":
+                raise
+            continue
+        module.register(sub)
     return parser
 
 

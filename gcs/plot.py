@@ -87,8 +87,8 @@ def draw_plan(
     ax.set_title(
         f"{plan.field_name or 'field'}: {len(plan.drones)} drones, {m.lane_count} lanes, "
         f"spray phase {m.spray_phase_time_s:.0f} s, "
-        f"min clearance {m.min_obstacle_clearance_m:.2f} m, "
-        f"min separation {m.min_separation_m:.2f} m"
+        f"min clearance {m.min_obstacle_clearance_m or 0:.2f} m, "
+        f"min separation {m.min_separation_m or 0:.2f} m"
     )
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")

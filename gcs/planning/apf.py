@@ -57,6 +57,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 D_MIN = 0.02  # m: floor of the surface distance inside the force law
 D_STOP = 0.05  # m: the braking envelope stops this far outside the grown surface
@@ -88,24 +89,46 @@ class ApfConfig:
 
 @dataclass(frozen=True)
 class Obstacles:
-    """Obstacles grown by the clearance: circles and polygon edge lists (ENU metres)."""
+    """Obstacles grown by the clearance, as force terms (ENU metres).
+
+    A circle is one term. A polygon is one term per edge, so the braking envelope and the
+    repulsion see every wall of a concave building, not only the nearest; each edge's distance
+    is signed by the polygon (negative inside), so a point inside a building is "inside the
+    obstacle" for every one of its walls.
+    """
 
     centers: np.ndarray  # (M, 2)
     radii: np.ndarray  # (M,) R0 + clearance
-    poly_edges: tuple[np.ndarray, ...] = ()  # each (E, 2, 2): segment endpoints
+    polygons: tuple[shapely.Polygon, ...] = ()
     poly_clearance: float = 0.0
-    poly_centroids: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        edges, owner = [], []
+        for k, poly in enumerate(self.polygons):
+            shapely.prepare(poly)
+            for ring in [poly.exterior, *poly.interiors]:
+                c = np.asarray(ring.coords)[:, :2]
+                edges.append(np.stack([c[:-1], c[1:]], axis=1))
+                owner += [k] * (len(c) - 1)
+        object.__setattr__(self, "_edges", np.concatenate(edges) if edges else np.zeros((0, 2, 2)))
+        object.__setattr__(self, "_owner", np.asarray(owner, dtype=int))
+        object.__setattr__(
+            self,
+            "_centroids",
+            np.array([p.centroid.coords[0] for p in self.polygons]).reshape(-1, 2),
+        )
 
     @property
     def count(self) -> int:
-        return len(self.radii) + len(self.poly_edges)
+        """Number of force terms: circles plus polygon edges."""
+        return len(self.radii) + len(self._owner)
 
     def distances(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Surface distance d (…, M), outward normal n̂ (…, M, 2), and centres (…, M, 2).
 
         "Centre" is the circle's centre or the polygon's centroid: what the circulation side
-        is judged against (the nearest polygon point would make that choice arbitrary on a
-        long wall). The normal is always from the nearest surface point.
+        is judged against (a wall's nearest point would make that choice arbitrary). The
+        normal points away from the surface, out of the obstacle.
         """
         lead = p.shape[:-1]
         p = p.reshape(-1, 2)
@@ -113,29 +136,24 @@ class Obstacles:
         ds, ns, cs = [], [], []
         if len(self.radii):
             rel = p[:, None, :] - self.centers[None, :, :]
-            dist = np.sqrt(np.einsum("nmk,nmk->nm", rel, rel))
-            safe = np.maximum(dist, 1e-9)
+            dist = np.sqrt((rel * rel).sum(axis=-1))
             ds.append(dist - self.radii[None, :])
-            ns.append(rel / safe[..., None])
+            ns.append(rel / np.maximum(dist, 1e-9)[..., None])
             cs.append(np.broadcast_to(self.centers[None], (n, len(self.radii), 2)))
-        for edges, centroid in zip(self.poly_edges, self.poly_centroids, strict=True):
-            a, b = edges[:, 0, :], edges[:, 1, :]
+        if len(self._owner):
+            a, b = self._edges[:, 0, :], self._edges[:, 1, :]
             ab = b - a
             ap = p[:, None, :] - a[None, :, :]
-            t = np.clip(
-                np.einsum("nek,ek->ne", ap, ab) / np.maximum(np.einsum("ek,ek->e", ab, ab), 1e-12),
-                0.0,
-                1.0,
-            )
-            closest = a[None] + t[..., None] * ab[None]
-            rel = p[:, None, :] - closest
-            dist = np.sqrt(np.einsum("nek,nek->ne", rel, rel))
-            k = np.argmin(dist, axis=1)
-            idx = np.arange(n)
-            dmin = dist[idx, k]
-            ds.append((dmin - self.poly_clearance)[:, None])
-            ns.append((rel[idx, k] / np.maximum(dmin, 1e-9)[:, None])[:, None, :])
-            cs.append(np.broadcast_to(np.asarray(centroid, float), (n, 1, 2)))
+            t = np.clip((ap * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+            rel = ap - t[..., None] * ab[None]  # nearest edge point → p
+            dist = np.sqrt((rel * rel).sum(axis=-1))
+            inside = np.stack(
+                [shapely.contains_xy(poly, p[:, 0], p[:, 1]) for poly in self.polygons], axis=1
+            )[:, self._owner]  # (n, E)
+            sign = np.where(inside, -1.0, 1.0)
+            ds.append(sign * dist - self.poly_clearance)
+            ns.append(sign[..., None] * rel / np.maximum(dist, 1e-9)[..., None])
+            cs.append(np.broadcast_to(self._centroids[self._owner][None], (n, len(self._owner), 2)))
         m = self.count
         if not ds:
             return np.zeros((*lead, 0)), np.zeros((*lead, 0, 2)), np.zeros((*lead, 0, 2))

@@ -4,25 +4,34 @@ Method (all in a frame rotated so that lanes run along ``+x'``):
 
 1. Lane region = the field's exteriors with holes filled, shrunk by the headland. Holes are
    no-spray zones, not walls: the formation flies over them with the pump off (each drone's
-   pump is switched by the exact geometry later), which keeps lanes long and turns few.
-2. Heading = direction of the longest edge of the largest exterior (or given): lanes parallel
-   to the longest edge minimise the number of turns for near-convex fields.
+   pump is switched by the exact geometry later), which keeps lanes long and turns few. This
+   is a deliberate departure from decomposing round holes: a pond in mid-field costs no turns.
+2. Heading = direction of the longest edge of the largest exterior after merging collinear
+   edges (a GeoJSON ring often carries mid-edge vertices), or given: lanes parallel to the
+   longest edge minimise the number of turns for near-convex fields.
 3. Bands of width ``B = N·w`` tile the region across ``y'``, the first aligned to the lowest
-   edge (so a rectangle of height ``k·B`` is tiled exactly) and the last flush with the
-   highest: the remainder becomes an overlap with the previous band, where the drones whose
-   lines that band already sprayed keep the pump off (``fresh``), rather than a missed strip.
-   The band strip
-   ``{c − B/2 ≤ y' ≤ c + B/2}`` ∩ region splits into pieces; each piece's ``x'`` extent is one
-   lane. A concave field thus yields several lanes per band and no lane leaves the field
-   (boustrophedon cell decomposition, Choset 2000: consecutive pieces that overlap in ``x'``
-   one-to-one belong to one cell; a split or a merge starts new cells).
-4. Within a cell lanes alternate direction. Cells are visited greedily, nearest entry first
+   edge (so a rectangle of height ``k·B`` is tiled exactly, to ``BAND_TOLERANCE``) and the last
+   flush with the highest: the remainder becomes an overlap with the previous band, where the
+   drones whose lines that band already sprayed keep the pump off (``fresh``), rather than a
+   missed strip. A field narrower than one band gets one band centred on it.
+4. A band's lanes are where its drones' lines cross the region: the union over the drone
+   lines of each line ∩ region, as ``x'`` intervals; intervals closer than ``B`` are joined
+   (crossing a narrow notch with the pumps off beats two more turns), wider gaps split the
+   band. So a lane never spans a gap of the field wider than a band (an E-shaped field gets
+   one lane per tooth), and a drone line is in the field wherever its lane is flown with the
+   pump on.
+5. Cells (boustrophedon cell decomposition, Choset 2000): lanes of neighbouring bands that
+   overlap in ``x'`` one-to-one belong to one cell; a split or a merge starts new cells.
+   Within a cell lanes alternate direction. Cells are visited greedily, nearest entry first
    (each cell may be entered at its first or last lane, at either end).
-5. Between consecutive lanes of one cell both lane ends are pushed out to the farther of the
-   two, so the turn is a clean semicircle of radius ``B/2`` beyond the last sprayed point.
+6. Between consecutive lanes of one cell whose ends differ by at most ``B/2`` both ends are
+   pushed out to the farther one, so the turn is a clean semicircle of radius ``B/2``; ends
+   further apart are left where they are and joined by a straight transit instead of flying
+   a long leg outside the field.
 
-The headland strip (``headland > 0``) is left unsprayed by the lanes and reported; turns then
-stay inside the field.
+With no headland the turns lie beyond the lane ends, outside the field by up to ``B/2`` (the
+geofence must allow it). The headland strip (``headland > 0``) is left unsprayed by the
+lanes and reported as ``headland_area``.
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from shapely import affinity
-from shapely.geometry import MultiPolygon, Polygon, box
+from shapely.geometry import MultiPolygon, Polygon
 
 from gcs.planning.field import FieldError
 
@@ -91,7 +100,8 @@ def filled(boundary: Polygon | MultiPolygon) -> Polygon | MultiPolygon:
 def longest_edge_heading(boundary: Polygon | MultiPolygon) -> float:
     """Direction [rad, ENU, in (−π/2, π/2]] of the longest edge of the largest exterior."""
     largest = max(_parts(boundary), key=lambda p: p.area)
-    ring = np.asarray(largest.exterior.coords)
+    # Merge collinear edges: simplify drops vertices that lie within a centimetre of the line.
+    ring = np.asarray(largest.exterior.simplify(0.01).coords)
     d = np.diff(ring, axis=0)
     k = int(np.argmax(np.hypot(d[:, 0], d[:, 1])))
     ang = math.atan2(d[k, 1], d[k, 0])
@@ -103,17 +113,26 @@ def longest_edge_heading(boundary: Polygon | MultiPolygon) -> float:
     return ang
 
 
+BAND_TOLERANCE = 0.05  # m: a field this much wider than k bands still gets k bands
+
+
 def plan_lanes(
     boundary: Polygon | MultiPolygon,
     band: float,
     heading: float | None = None,
     headland: float = 0.0,
     start: tuple[float, float] = (0.0, 0.0),
-    min_piece_area: float | None = None,
+    line_offsets: np.ndarray | None = None,
 ) -> LanePlan:
-    """Lanes for a band of width ``band`` over the field ``boundary`` (ENU metres)."""
-    if band <= 0:
-        raise ValueError(f"band width must be positive, got {band}")
+    """Lanes for a band of width ``band`` over the field ``boundary`` (ENU metres).
+
+    ``line_offsets`` are the drones' lateral offsets from the band centre (left positive);
+    by default the band's centre line alone.
+    """
+    if not math.isfinite(band) or band <= 0:
+        raise ValueError(f"band width must be a positive number of metres, got {band}")
+    if heading is not None and not math.isfinite(heading):
+        raise FieldError("params.lane_heading_deg", f"lane heading must be finite, got {heading}")
     region = filled(boundary)
     if headland > 0:
         region = region.buffer(-headland, join_style="mitre")
@@ -123,24 +142,35 @@ def plan_lanes(
     ang = longest_edge_heading(boundary) if heading is None else float(heading)
     rot = affinity.rotate(region, -ang, origin=(0, 0), use_radians=True)
     minx, miny, maxx, maxy = rot.bounds
-    n_bands = max(1, math.ceil((maxy - miny) / band - 1e-9))
+    height = maxy - miny
+    n_bands = max(1, math.ceil((height - BAND_TOLERANCE) / band))
     centres = miny + band * (np.arange(n_bands) + 0.5)
     fresh = [(c - band / 2, c + band / 2) for c in centres]
-    if n_bands > 1 and centres[-1] + band / 2 > maxy + 1e-9:
+    if n_bands == 1:
+        centres[0] = miny + height / 2  # narrower than a band: centre the band on it
+        fresh[0] = (centres[0] - band / 2, centres[0] + band / 2)
+    elif centres[-1] + band / 2 > maxy + 1e-9:
         # The last band would hang over the far edge and leave a strip up to one swath wide
         # unsprayed there; instead it is laid flush with that edge, and the pump stays off on
-        # the lines that the previous band already sprayed (overlap < one spray radius).
+        # the lines that the previous band already sprayed.
         centres[-1] = maxy - band / 2
         fresh[-1] = (centres[-2] + band / 2, maxy)
-    tiny = min_piece_area if min_piece_area is not None else 0.05 * band * band
+    offsets = np.zeros(1) if line_offsets is None else np.asarray(line_offsets, float)
 
-    # Pieces per band, in x' order: (x0, x1).
+    # Lanes per band, in x' order: (x0, x1).
     pieces: list[list[tuple[float, float]]] = []
     for k in range(n_bands):
         c = float(centres[k])
-        strip = box(minx - 1.0, c - band / 2, maxx + 1.0, c + band / 2)
-        parts = [p for p in _parts(rot.intersection(strip)) if p.area > tiny]
-        pieces.append(sorted((p.bounds[0], p.bounds[2]) for p in parts))
+        lines = shapely.MultiLineString(
+            [[(minx - 1.0, c + o), (maxx + 1.0, c + o)] for o in offsets]
+        )
+        inside = rot.intersection(lines)
+        spans = sorted(
+            (g.bounds[0], g.bounds[2])
+            for g in getattr(inside, "geoms", [inside])
+            if not g.is_empty and g.length > 1e-6
+        )
+        pieces.append(_join(spans, band))
 
     cells = _decompose(pieces)
     c0, s0 = math.cos(ang), math.sin(ang)
@@ -152,6 +182,8 @@ def plan_lanes(
         # cell_lanes: list of (band k, x0, x1, direction +1/-1) in flying order.
         ends = [list(_lane_ends(x0, x1, d)) for _, x0, x1, d in cell_lanes]
         for j in range(len(cell_lanes) - 1):
+            if abs(ends[j][1] - ends[j + 1][0]) > band / 2:
+                continue  # far apart: a straight transit, not a leg outside the field
             # Push the shared turn side out to the farther of the two ends.
             d = cell_lanes[j][3]
             turn_x = max(ends[j][1], ends[j + 1][0]) if d > 0 else min(ends[j][1], ends[j + 1][0])
@@ -180,6 +212,17 @@ def plan_lanes(
         region_area=float(region.area),
         headland_area=headland_area,
     )
+
+
+def _join(spans: list[tuple[float, float]], gap: float) -> list[tuple[float, float]]:
+    """Merge sorted, possibly overlapping intervals whose gaps are shorter than ``gap``."""
+    out: list[tuple[float, float]] = []
+    for a, b in spans:
+        if out and a - out[-1][1] < gap:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
 
 
 def _lane_ends(x0: float, x1: float, direction: int) -> tuple[float, float]:

@@ -116,7 +116,8 @@ class DronePlan(BaseModel):
     index: int
     role: Literal["leader", "follower"]
     offset: tuple[float, float] = Field(
-        description="slot in the leader's heading frame: (forward, left) [m]"
+        description="slot in the lane frame (forward along +x' of the lanes, left) [m]; it "
+        "does not turn with the direction of travel (see gcs.planning.formation)"
     )
     samples: Samples
     spray_segments: list[tuple[float, float]] = Field(
@@ -151,8 +152,8 @@ class PlanMetrics(BaseModel):
     path_length_m: list[float]
     max_curvature_per_m: float
     total_heading_change_rad: float
-    min_obstacle_clearance_m: float
-    min_separation_m: float
+    min_obstacle_clearance_m: float | None = Field(description="None: no obstacles")
+    min_separation_m: float | None = Field(description="None: a single drone")
     spray_phase_time_s: float
     predicted_operation_time_s: float
     predicted_missed_pct: float | None = Field(

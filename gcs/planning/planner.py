@@ -56,6 +56,7 @@ RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the 
 COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
 FILL_OVERLAP = 0.3  # … and the most of it already sprayed
+ACCEL_SLACK = 1.1  # braking alone may ask a little more than a_max; beyond this a plan fails
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
 
@@ -116,7 +117,8 @@ def build_route(lanes: LanePlan) -> Route:
             nxt = seq[j + 1]
             s2 = np.array(nxt.start)
             u = (b - a) / max(float(np.hypot(*(b - a))), 1e-9)
-            if nxt.cell == lane.cell and abs(nxt.band - lane.band) == 1:
+            along = float(np.dot(s2 - b, u))
+            if nxt.cell == lane.cell and abs(nxt.band - lane.band) == 1 and abs(along) < 1e-6:
                 conn = _semicircle(b, s2, u)
             else:
                 conn = _line(b, s2)
@@ -170,29 +172,25 @@ def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
 
 
 def build_obstacles(field: Field, clearance: float) -> Obstacles:
-    """The field's obstacles grown by the clearance, in the APF's arrays."""
+    """The field's obstacles grown by the clearance, as APF force terms."""
     centres, radii = field.circles()
-    edges = []
-    for o in field.obstacles:
-        if isinstance(o, PolygonObstacle):
-            ring = np.asarray(o.polygon.exterior.coords)
-            edges.append(np.stack([ring[:-1], ring[1:]], axis=1))
     return Obstacles(
         centers=centres,
         radii=radii + clearance,
-        poly_edges=tuple(edges),
+        polygons=tuple(o.polygon for o in field.obstacles if isinstance(o, PolygonObstacle)),
         poly_clearance=clearance,
-        poly_centroids=tuple(
-            tuple(o.polygon.centroid.coords[0])
-            for o in field.obstacles
-            if isinstance(o, PolygonObstacle)
-        ),
     )
 
 
 def apf_config(params: PlanParams) -> ApfConfig:
     """The APF configuration for a plan's parameters (preset applied)."""
     apf = effective_apf(params)
+    spacing = params.swath  # neighbours' slots are one swath apart
+    if spacing <= apf.separation * 1.05:
+        raise PlanningError(
+            f"spray radius {params.spray_radius} m puts neighbouring drones {spacing:.2f} m "
+            f"apart, not more than the separation minimum {apf.separation} m"
+        )
     return ApfConfig(
         a1=apf.a1,
         a2=apf.a2,
@@ -202,7 +200,9 @@ def apf_config(params: PlanParams) -> ApfConfig:
         mu=apf.mu,
         loop_floor=apf.loop_floor,
         separation=apf.separation,
-        separation_rho=apf.separation_rho,
+        # The repulsion between drones must not reach a neighbour sitting on its slot, or no
+        # drone ever settles there.
+        separation_rho=min(apf.separation_rho, 0.9 * (spacing - apf.separation)),
         b_sep=apf.b_sep,
         gain=1.0 / apf.formation_mass,
         v_max=params.v_max,
@@ -709,7 +709,13 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     swath = swath_width(params.spray_radius)
     offsets = formation_offsets(params.drones, swath)
     heading = None if params.lane_heading_deg is None else math.radians(params.lane_heading_deg)
-    lanes = plan_lanes(field.boundary, band_width(params.drones, swath), heading, params.headland)
+    lanes = plan_lanes(
+        field.boundary,
+        band_width(params.drones, swath),
+        heading,
+        params.headland,
+        line_offsets=offsets[:, 1],
+    )
     if not lanes.lanes:
         raise PlanningError("the field yields no lanes for this formation")
     route = build_route(lanes)
@@ -748,6 +754,15 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
             f"near ({x:.1f}, {y:.1f}) (separation {apf.separation} m required)"
         )
 
+    speed_max = float(np.linalg.norm(vel, axis=-1).max())
+    accel = np.linalg.norm(acc, axis=-1)
+    if speed_max > params.v_max * 1.01 or accel.max() > params.max_accel * ACCEL_SLACK:
+        k, i = np.unravel_index(int(np.argmax(accel)), accel.shape)
+        raise PlanningError(
+            f"drone {i} would need {accel[k, i]:.2f} m/s² (a_max {params.max_accel}) or "
+            f"{speed_max:.2f} m/s (v_max {params.v_max:.2f}) near "
+            f"({pos[k, i, 0]:.1f}, {pos[k, i, 1]:.1f}) at t={t[k]:.1f} s"
+        )
     kappa, heading_change = curvature_metrics(vel, acc, moving=0.5)
     path_len = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)
     start_xy, end_xy = pos[0].mean(axis=0), pos[-1].mean(axis=0)
@@ -795,8 +810,8 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         path_length_m=[round(float(x), 2) for x in path_len],
         max_curvature_per_m=round(kappa, 4),
         total_heading_change_rad=round(heading_change, 3),
-        min_obstacle_clearance_m=round(clearance, 3) if math.isfinite(clearance) else 1e9,
-        min_separation_m=round(separation, 3) if math.isfinite(separation) else 1e9,
+        min_obstacle_clearance_m=round(clearance, 3) if math.isfinite(clearance) else None,
+        min_separation_m=round(separation, 3) if math.isfinite(separation) else None,
         spray_phase_time_s=round(float(t[-1]), 2),
         predicted_operation_time_s=round(operation_time, 1),
         sprayable_area_m2=round(float(field.sprayable().area), 1),
