@@ -118,6 +118,28 @@ class Obstacles:
             np.array([p.centroid.coords[0] for p in self.polygons]).reshape(-1, 2),
         )
 
+    def bounding_circles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per obstacle (circles first, then polygons): a circle containing it, grown."""
+        centres = [self.centers.reshape(-1, 2)]
+        radii = [self.radii]
+        for poly, c in zip(self.polygons, self._centroids, strict=True):
+            ring = np.asarray(poly.exterior.coords)[:, :2]
+            centres.append(c[None])
+            radii.append(np.array([np.hypot(*(ring - c).T).max() + self.poly_clearance]))
+        return np.concatenate(centres), np.concatenate(radii)
+
+    def subset(self, k: int) -> Obstacles:
+        """Obstacle ``k`` alone (numbered as in :meth:`bounding_circles`)."""
+        m = len(self.radii)
+        if k < m:
+            return Obstacles(centers=self.centers[k : k + 1], radii=self.radii[k : k + 1])
+        return Obstacles(
+            centers=np.zeros((0, 2)),
+            radii=np.zeros(0),
+            polygons=(self.polygons[k - m],),
+            poly_clearance=self.poly_clearance,
+        )
+
     @property
     def count(self) -> int:
         """Number of force terms: circles plus polygon edges."""

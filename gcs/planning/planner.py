@@ -258,14 +258,24 @@ def slot_reach(
     idx = np.arange(s_count)
     if obs.count == 0:
         return SlotReach(windows=[], next_free=np.repeat(idx[:, None], n, axis=1))
-    pts = route.xy[:, None, :] + slot_off[None]
-    d, nrm, _ = obs.distances(pts.reshape(-1, 2))
-    vel = np.repeat((v[:, None] * route.tangent)[:, None, :], n, axis=1).reshape(-1, 2)
-    toward = -np.einsum("pmk,pk->pm", nrm, vel)
-    allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
-    near = (d < cfg.rho0 * 1.3) | (toward > 0.9 * allowed)
-    hit = near.any(axis=1).reshape(s_count, n).any(axis=1)
-    blocked = (d < 0.0).any(axis=1).reshape(s_count, n)
+    # Obstacle by obstacle, only the route samples that could come within reach of it: the
+    # cost grows with the route near obstacles, not with route length × obstacle count.
+    a_b = cfg.brake_fraction * cfg.a_max
+    reach = float(np.abs(slot_off).max()) + 1.3 * cfg.rho0 + cfg.v_max**2 / (2 * a_b) + 1.0
+    hit = np.zeros(s_count, bool)
+    blocked = np.zeros((s_count, n), bool)
+    for k, (c, r) in enumerate(zip(*obs.bounding_circles(), strict=True)):
+        cand = np.nonzero(np.hypot(*(route.xy - c).T) < r + reach)[0]
+        if not len(cand):
+            continue
+        pts = route.xy[cand][:, None, :] + slot_off[None]  # (C, N, 2)
+        d, nrm, _ = obs.subset(k).distances(pts)  # (C, N, m)
+        vel = (v[cand, None] * route.tangent[cand])[:, None, None, :]
+        toward = -(nrm * vel).sum(axis=-1)
+        allowed = envelope(d - D_STOP, a_b, dt)
+        near = (d < cfg.rho0 * 1.3) | (toward > 0.9 * allowed)
+        hit[cand] |= near.any(axis=(1, 2))
+        blocked[cand] |= (d < 0.0).any(axis=2)
     free_idx = np.where(blocked, s_count - 1, idx[:, None])
     next_free = np.minimum.accumulate(free_idx[::-1], axis=0)[::-1]
 
