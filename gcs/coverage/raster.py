@@ -116,9 +116,9 @@ def passes_per_cell(
     count = np.zeros(grid.shape, dtype=np.int16)
     for xy, on in zip(tracks, spray, strict=True):
         for a, b in runs(np.asarray(on, bool)):
-            # A run includes the segment to the first pump-off sample: the pump is held on
-            # from one sample until the next.
-            stamp_pass(grid, np.asarray(xy)[a : min(b + 1, len(xy)), :2], radius, count)
+            # The pump runs from the first to the last pump-on sample of a run (between two
+            # samples only when both are on).
+            stamp_pass(grid, np.asarray(xy)[a:b, :2], radius, count)
     return count
 
 

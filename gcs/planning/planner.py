@@ -648,20 +648,24 @@ def drop_short_runs(flags: np.ndarray, min_samples: int) -> np.ndarray:
 
 
 def segments(t: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
-    """(t_on, t_off) intervals of one drone's pump."""
+    """(t_on, t_off) intervals of one drone's pump: first to last pump-on sample of each run."""
     f = flags.astype(np.int8)
     edges = np.diff(np.concatenate([[0], f, [0]]))
     on, off = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
-    return [(float(t[a]), float(t[min(b, len(t) - 1)])) for a, b in zip(on, off, strict=True)]
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(on, off, strict=True) if b - a > 1]
 
 
-def sprayable_region(field: Field, buffer: float) -> shapely.Geometry:
-    """Where the pump may run: field minus holes and obstacle footprints grown by ``buffer``."""
-    region = field.boundary
+def sprayable_region(field: Field, buffer: float, spray_radius: float = 0.0) -> shapely.Geometry:
+    """Where a drone's centre may be with the pump on.
+
+    The field minus obstacle footprints grown by ``buffer``, and minus holes grown by
+    ``buffer`` plus the spray radius: a hole is a no-spray zone (a pond, a garden), so no part
+    of the swath may land in it, while spray reaching a tree trunk does no harm.
+    """
     holes = [shapely.Polygon(r) for p in _polys(field.boundary) for r in p.interiors]
-    blocked = [o.footprint for o in field.obstacles] + holes
-    if blocked:
-        region = field.boundary.difference(shapely.union_all(blocked).buffer(buffer))
+    cut = [o.footprint.buffer(buffer) for o in field.obstacles]
+    cut += [h.buffer(buffer + spray_radius) for h in holes]
+    region = field.boundary.difference(shapely.union_all(cut)) if cut else field.boundary
     shapely.prepare(region)
     return region
 
@@ -738,7 +742,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
     tol = params.spray_track_tolerance or params.spray_radius / 2
-    sprayable = sprayable_region(field, params.spray_off_buffer)
+    sprayable = sprayable_region(field, params.spray_off_buffer, params.spray_radius)
     flags = spray_flags(
         pos, vel, flight.lane, lanes, offsets[:, 1], sprayable, tol, params.spray_radius
     )

@@ -9,8 +9,9 @@ Yaw is ENU yaw, ``ψ = atan2(v_y, v_x)``: 0 = east, counter-clockwise positive. 
 MAVLink edge converts to NED yaw (``π/2 − ψ``), never this module.
 
 Between samples, :meth:`Trajectory.sample` interpolates linearly (yaw on the unwrapped
-angle); spray is held from the preceding sample, so a stream never switches the pump
-earlier than planned.
+angle). The pump runs between two samples only when both are on: it starts at the first
+pump-on sample and stops at the last, so it never runs past a planned switch-off into a
+no-spray zone.
 """
 
 from __future__ import annotations
@@ -77,7 +78,13 @@ class Trajectory:
             velocity=lerp(self.velocity),
             acceleration=lerp(self.acceleration),
             yaw=float((yaw0 + w * dyaw + np.pi) % (2 * np.pi) - np.pi),
-            spray=bool(self.spray[i] if w < 1.0 else self.spray[i + 1]),
+            spray=bool(
+                self.spray[i]
+                if w <= 0.0
+                else self.spray[i + 1]
+                if w >= 1.0
+                else self.spray[i] and self.spray[i + 1]
+            ),
         )
 
     def sample_many(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

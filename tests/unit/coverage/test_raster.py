@@ -50,16 +50,16 @@ def test_a_pass_that_crosses_itself_counts_once_but_two_passes_count_twice() -> 
     assert two.max() == 2
 
 
-def test_pump_off_samples_do_not_stamp_and_the_last_segment_does() -> None:
+def test_the_pump_runs_from_the_first_to_the_last_pump_on_sample() -> None:
     field = box(0, 0, 20, 4)
     grid = CoverageGrid.from_region(field, 0.1)
     xy = line(0, 20, 2, n=21)  # 1 m per sample
     on = np.zeros(21, bool)
-    on[5:10] = True  # pump on from x = 5 until the sample at x = 10
+    on[5:10] = True  # samples at x = 5 … 9
     count = passes_per_cell(grid, [xy], [on], 1.0)
     cols = np.nonzero(count.any(axis=0))[0]
     xs = grid.origin[0] + (cols + 0.5) * grid.resolution
-    assert xs.min() == pytest.approx(4.0, abs=0.15) and xs.max() == pytest.approx(11.0, abs=0.15)
+    assert xs.min() == pytest.approx(4.0, abs=0.15) and xs.max() == pytest.approx(10.0, abs=0.15)
 
 
 def test_holes_and_footprints_are_not_sprayable() -> None:

@@ -3,7 +3,17 @@
 import numpy as np
 import pytest
 
-from gcs.planning.apf import ApfConfig, Obstacles, new_state, repulsion_magnitude, step
+from gcs.planning.apf import (
+    HYSTERESIS,
+    ApfConfig,
+    ApfState,
+    Obstacles,
+    choose_sides,
+    envelope,
+    new_state,
+    repulsion_magnitude,
+    step,
+)
 
 
 def one_obstacle(radius: float = 3.0) -> Obstacles:
@@ -93,3 +103,246 @@ def test_formations_in_one_batch_do_not_see_each_other() -> None:
         step(alone, goal, np.zeros((1, 2)), obs, cfg, 0.05)
         step(both, np.stack([goal, goal]), np.zeros((2, 1, 2)), obs, cfg, 0.05)
     assert np.allclose(both.p[0], alone.p[0]) and np.allclose(both.p[1], alone.p[0])
+
+
+# --- Loop-force side: hysteresis ---------------------------------------------------------------
+
+NO_OBSTACLES = Obstacles(centers=np.zeros((0, 2)), radii=np.zeros(0))
+
+
+def test_loop_side_survives_the_goal_switching_sides_and_is_released_past_the_margin() -> None:
+    """Side chosen on entry is kept even when the goal jumps to the other side of the obstacle.
+
+    Recomputing ``sign(ẑ·[(p − o) × (g − p)])`` every step would flip it the moment the goal
+    jumps; the side may only be released once the drone is ``HYSTERESIS·ρ0`` from the surface.
+    """
+    cfg = ApfConfig(v_max=5.0)
+    obs = one_obstacle()
+    state = new_state(np.array([[-12.0, 0.5]]), np.array([[5.0, 0.0]]), obs.count)
+    goal = np.array([[12.0, 1.0]])  # above the axis: go round over the top
+    chosen = 0
+    sides, gaps, path = [], [], []
+    for _ in range(400):
+        step(state, goal, np.zeros((1, 2)), obs, cfg, 0.05)
+        s = int(state.side[0, 0, 0])
+        if chosen == 0 and s != 0:
+            chosen = s
+            # The goal jumps below and ahead: from here the cross product has the other sign.
+            goal = np.array([[6.0, -6.0]])
+            rel, to_goal = state.p[0, 0], goal[0] - state.p[0, 0]
+            assert np.sign(rel[0] * to_goal[1] - rel[1] * to_goal[0]) == -chosen
+        if chosen:
+            sides.append(s)
+            gaps.append(np.linalg.norm(state.p[0, 0]) - 3.0)
+            path.append(state.p[0, 0].copy())
+    assert chosen == -1  # goal above, drone coming from the west: clockwise, i.e. over the top
+    sides, gaps = np.array(sides), np.array(gaps)
+    released = np.flatnonzero(sides == 0)
+    assert len(released) > 0, "the side was never released"
+    first = released[0]
+    # Constant from entry until release, through the whole encounter.
+    assert np.all(sides[:first] == chosen)
+    # The hysteresis band was crossed with the side still held...
+    assert np.any((gaps[:first] > cfg.rho0) & (gaps[:first] <= HYSTERESIS * cfg.rho0))
+    # ...and the release came only beyond it, and lasts while the drone stays out.
+    assert gaps[first] > HYSTERESIS * cfg.rho0
+    outside = np.flatnonzero(gaps > cfg.rho0)
+    assert np.all(sides[outside[outside >= first]] == 0)
+    # It went round on the side it chose: over the top, never crossing to the new goal's side.
+    path = np.array(path)[:first]
+    assert np.all(path[:, 1] > 0) and path[:, 0].max() > 0.0
+
+
+def _side_state(p, side: int) -> ApfState:
+    state = new_state(np.array([p], float), np.zeros((1, 2)), 1)
+    state.side[:] = side
+    return state
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_choose_sides_keeps_an_engaged_side_whatever_the_goal_does(side: int) -> None:
+    cfg = ApfConfig()
+    centre = np.zeros((1, 1, 1, 2))
+    p = (-4.0, 0.0)
+    for goal_y in (5.0, -5.0, 0.0):  # the goal on either side, and dead behind
+        for d in (0.5, cfg.rho0 * 0.99, cfg.rho0 * 1.01, HYSTERESIS * cfg.rho0 * 0.99):
+            state = _side_state(p, side)
+            goal = np.array([[[8.0, goal_y]]])
+            choose_sides(state, np.array([[[d]]]), centre, goal, np.zeros((1, 1, 2)), cfg)
+            assert state.side[0, 0, 0] == side, (goal_y, d)
+
+
+def test_choose_sides_releases_beyond_the_margin_and_chooses_afresh_on_re_entry() -> None:
+    cfg = ApfConfig()
+    centre = np.zeros((1, 1, 1, 2))
+    goal = np.array([[[8.0, 5.0]]])  # above: a fresh choice from (−4, 0) gives −1
+    zero_v = np.zeros((1, 1, 2))
+    state = _side_state((-4.0, 0.0), 1)
+    choose_sides(state, np.array([[[HYSTERESIS * cfg.rho0 * 1.01]]]), centre, goal, zero_v, cfg)
+    assert state.side[0, 0, 0] == 0
+    # Outside the zone nothing is chosen...
+    choose_sides(state, np.array([[[cfg.rho0 * 1.01]]]), centre, goal, zero_v, cfg)
+    assert state.side[0, 0, 0] == 0
+    # ...and on re-entry the side is chosen from the geometry now, not remembered.
+    choose_sides(state, np.array([[[cfg.rho0 * 0.5]]]), centre, goal, zero_v, cfg)
+    assert state.side[0, 0, 0] == -1
+
+
+# --- Loop-force side: followers take the leader's side -----------------------------------------
+
+
+def _formation_entry(leader_y: float, leader_x: float = -5.0) -> tuple[np.ndarray, np.ndarray]:
+    """Leader off the axis, follower 1 dead on it, follower 2 below; goals straight east."""
+    p = np.array([[leader_x, leader_y], [-5.5, 0.0], [-5.0, -2.0 * np.sign(leader_y)]])
+    goal = p + np.array([17.0, 0.0])
+    return p, goal
+
+
+@pytest.mark.parametrize("leader_x", [-5.0, -9.0])  # leader in the zone already / not yet
+def test_ambiguous_follower_takes_the_leaders_side_and_a_clear_one_keeps_its_own(
+    leader_x: float,
+) -> None:
+    """Two formations in one batch, mirror images: each follower follows its own leader.
+
+    Follower 1's goal is dead behind the obstacle (cross product 0): on its own it would go
+    counter-clockwise (+1). Follower 2 has a clear side of its own, opposite the leader's.
+    """
+    cfg = ApfConfig(separation=1.0, separation_rho=0.5)
+    obs = one_obstacle()
+    p_up, g_up = _formation_entry(2.0, leader_x)  # leader above: its side is −1
+    p_dn, g_dn = _formation_entry(-2.0, leader_x)  # leader below: its side is +1
+    state = new_state(np.stack([p_up, p_dn]), np.zeros((2, 3, 2)), obs.count)
+    step(state, np.stack([g_up, g_dn]), np.zeros((2, 3, 2)), obs, cfg, 0.05)
+    side = state.side[:, :, 0]
+    if leader_x == -5.0:
+        assert side[0, 0] == -1 and side[1, 0] == 1  # leaders engaged on their own geometry
+    else:
+        assert side[0, 0] == 0 and side[1, 0] == 0  # leaders still outside the zone
+    assert side[0, 1] == -1 and side[1, 1] == 1  # the ambiguous follower: its leader's side
+    assert side[0, 2] == 1 and side[1, 2] == -1  # the clear follower: its own side
+
+
+def test_ambiguous_follower_joins_the_side_the_leader_already_holds() -> None:
+    """The leader engaged earlier with a side its current geometry would not give."""
+    cfg = ApfConfig(separation=1.0, separation_rho=0.5)
+    obs = one_obstacle()
+    p, goal = _formation_entry(2.0)  # the leader's own geometry now says −1
+    state = new_state(p, np.zeros((3, 2)), obs.count)
+    state.side[0, 0, 0] = 1  # but it entered earlier and holds +1
+    step(state, goal, np.zeros((3, 2)), obs, cfg, 0.05)
+    assert state.side[0, 0, 0] == 1
+    assert state.side[0, 1, 0] == state.side[0, 0, 0]
+    assert state.side[0, 2, 0] == 1  # the clear follower keeps its own (+1 here too)
+
+
+def test_formation_dead_behind_an_obstacle_goes_round_one_side() -> None:
+    """Three slots east of one obstacle; leader slightly off the axis, follower on it."""
+    cfg = ApfConfig(v_max=4.0, separation=1.0, separation_rho=0.5)
+    obs = one_obstacle()
+    start = np.array([[-12.0, 0.4], [-14.0, 0.0], [-16.0, 0.0]])
+    goal = start + np.array([26.0, 0.0])
+    state = new_state(start, np.zeros((3, 2)), obs.count)
+    ys = []
+    for _ in range(500):
+        step(state, goal, np.zeros((3, 2)), obs, cfg, 0.05)
+        beside = np.abs(state.p[0, :, 0]) < 1.0
+        ys.extend(state.p[0, beside, 1])
+        assert np.all(np.linalg.norm(state.p[0], axis=1) > 3.0)
+    ys = np.array(ys)
+    assert len(ys) > 0 and np.all(ys > 0)  # the leader's side (goal above the axis)
+    assert np.allclose(state.p[0], goal, atol=0.1)
+
+
+# --- Attraction: the a1/a2 switch at R_p -------------------------------------------------------
+
+
+@pytest.mark.parametrize("fraction", [0.3, 0.9, 0.999, 1.001, 1.1, 2.0])
+def test_one_step_from_rest_pulls_with_a1_inside_and_a2_outside_the_formation_radius(
+    fraction: float,
+) -> None:
+    """No obstacle, no neighbour, limits far out of reach: v after one step is gain·a(l)·e."""
+    cfg = ApfConfig(a1=1.0, a2=0.4, formation_radius=15.0, v_max=1e3, a_max=1e6)
+    dt = 0.01
+    direction = np.array([0.6, -0.8])
+    e = fraction * cfg.formation_radius * direction
+    start = np.array([[3.0, 7.0]])
+    # Arrival shaping √(2·a_brake·|e|) is ~5e3 m/s here: far above the pull, so it never binds.
+    assert np.sqrt(2 * cfg.brake_fraction * cfg.a_max * np.linalg.norm(e)) > 100 * np.linalg.norm(e)
+    state = new_state(start, np.zeros((1, 2)), 0)
+    acc = step(state, start + e, np.zeros((1, 2)), NO_OBSTACLES, cfg, dt)
+    gain = cfg.a1 if fraction < 1.0 else cfg.a2
+    expected = cfg.gain * gain * e
+    np.testing.assert_allclose(state.v[0, 0], expected, rtol=1e-9)
+    np.testing.assert_allclose(acc[0, 0], expected / dt, rtol=1e-9)
+
+
+def test_pull_drops_by_a2_over_a1_across_the_formation_radius() -> None:
+    cfg = ApfConfig(a1=1.2, a2=0.3, formation_radius=10.0, v_max=1e3, a_max=1e6)
+    speeds = []
+    for dist in (10.0 - 1e-6, 10.0 + 1e-6):
+        state = new_state(np.zeros((1, 2)), np.zeros((1, 2)), 0)
+        step(state, np.array([[dist, 0.0]]), np.zeros((1, 2)), NO_OBSTACLES, cfg, 0.01)
+        assert state.v[0, 0, 1] == pytest.approx(0.0, abs=1e-12)
+        speeds.append(state.v[0, 0, 0])
+    assert speeds[1] / speeds[0] == pytest.approx(cfg.a2 / cfg.a1, rel=1e-5)
+
+
+# --- Braking envelopes ---------------------------------------------------------------------------
+
+
+def test_envelope_is_the_largest_speed_that_stops_within_the_gap() -> None:
+    gap = np.array([0.0, 0.01, 0.5, 3.0, 40.0])
+    a, dt = 1.6, 0.05
+    u = envelope(gap, a, dt)
+    np.testing.assert_allclose(u * u, 2 * a * (gap - u * dt), atol=1e-12)  # the bound is tight
+    assert u[0] == 0.0 and np.all(np.diff(u) > 0)
+    assert np.all(u <= np.sqrt(2 * a * gap) + 1e-12)  # never more than the continuous √(2a·gap)
+    assert envelope(np.array([-1.0]), a, dt)[0] == 0.0  # already inside: no closing speed
+
+
+@pytest.mark.parametrize(("v_max", "use_loop"), [(6.0, False), (10.0, False), (6.0, True)])
+def test_drone_flying_at_an_obstacle_at_v_max_stops_outside_it_within_a_max(
+    v_max: float, use_loop: bool
+) -> None:
+    cfg = ApfConfig(v_max=v_max, a_max=2.0, use_loop=use_loop)
+    obs = one_obstacle()
+    dt = 0.05
+    # Far enough that stopping from v_max at brake_fraction·a_max is possible.
+    x0 = -(3.0 + cfg.rho0 + v_max**2 / (2 * cfg.brake_fraction * cfg.a_max) + 2.0)
+    state = new_state(np.array([[x0, 0.0]]), np.array([[v_max, 0.0]]), obs.count)
+    goal = np.array([[12.0, 0.0]])  # dead behind the obstacle
+    a_brake = cfg.brake_fraction * cfg.a_max
+    for _ in range(int(30 / dt)):
+        p_old = state.p[0, 0].copy()
+        acc = step(state, goal, np.zeros((1, 2)), obs, cfg, dt)
+        gap = np.linalg.norm(state.p[0, 0]) - 3.0
+        assert gap > 0.0  # never inside the grown obstacle
+        # The envelope's share of the a_max budget is found by a few fixed-point rounds:
+        # allow their residue, far below what an envelope ignoring a_max would need.
+        assert np.linalg.norm(acc[0, 0]) <= cfg.a_max * (1.01 if use_loop else 1 + 1e-9)
+        assert np.linalg.norm(state.v[0, 0]) <= v_max * (1 + 1e-9)
+        # The commanded closing speed is always within the envelope of the remaining gap.
+        n_hat = p_old / np.linalg.norm(p_old)
+        closing = -float(state.v[0, 0] @ n_hat)
+        gap_old = np.linalg.norm(p_old) - 3.0
+        assert closing <= envelope(np.array(gap_old - 0.05), a_brake, dt) + 1e-9
+    if not use_loop:
+        assert state.p[0, 0, 0] < -3.0 and abs(state.p[0, 0, 1]) < 1e-9  # stopped in front
+    else:
+        assert np.linalg.norm(state.p[0, 0] - goal[0]) < 0.1  # and round it
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.3, 1.0])
+def test_drones_flying_head_on_never_close_below_the_separation(offset: float) -> None:
+    """Each aims at the other's start at v_max; they start far enough apart to be able to stop."""
+    cfg = ApfConfig(v_max=6.0, a_max=2.0)
+    dt = 0.05
+    start = np.array([[-30.0, offset], [30.0, 0.0]])
+    goal = start[::-1].copy()
+    state = new_state(start, np.array([[6.0, 0.0], [-6.0, 0.0]]), 0)
+    closest = np.inf
+    for _ in range(int(40 / dt)):
+        acc = step(state, goal, np.zeros((2, 2)), NO_OBSTACLES, cfg, dt)
+        closest = min(closest, float(np.linalg.norm(state.p[0, 0] - state.p[0, 1])))
+        assert np.linalg.norm(acc[0], axis=1).max() <= cfg.a_max * (1 + 1e-3)
+    assert cfg.separation <= closest < cfg.separation + cfg.separation_rho

@@ -8,11 +8,17 @@ import shapely
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely import affinity
-from shapely.geometry import box
+from shapely.geometry import MultiPolygon, Polygon, box
 
 from gcs.planning.field import CircleObstacle, Field, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import effective_apf, plan_field, predict_coverage, sprayable_region
+from gcs.planning.planner import (
+    PlanningError,
+    effective_apf,
+    plan_field,
+    predict_coverage,
+    sprayable_region,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 
@@ -118,10 +124,12 @@ def test_spray_is_off_on_turns_and_over_holes() -> None:
     field = load_field_spec(EXAMPLES / "l_field_hole.json")
     plan = plan_field(field, PlanParams())
     check_invariants(field, plan)
+    r = plan.params.spray_radius
     for t in plan.trajectories():
         on = t.position[t.spray, :2]
         for hole in field.holes:
-            assert not shapely.contains_xy(hole, on[:, 0], on[:, 1]).any()
+            # No part of a swath lands in a no-spray hole.
+            assert shapely.distance(hole, shapely.points(on)).min() >= r - 1e-6
         assert shapely.contains_xy(field.boundary.buffer(1e-6), on[:, 0], on[:, 1]).all()
     assert coverage_of_lanes(field, plan) > 0.97
 
@@ -171,3 +179,93 @@ def test_random_fields_give_safe_plans(field: Field) -> None:
     plan = plan_field(field, PlanParams())
     check_invariants(field, plan)
     assert coverage_of_lanes(field, plan) > 0.95
+
+
+def test_an_obstacle_dead_on_the_leaders_lane_needs_the_loop_force() -> None:
+    """The local minimum at plan level: a tree centred on the leader's line."""
+    tree = CircleObstacle((75.0, 7.5), 3.0, 8.0, "tree")
+    field = Field(boundary=box(0, 0, 150, 30), obstacles=(tree,), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams())
+    check_invariants(field, plan)
+    stuck = PlanParams(apf=PlanParams().apf.model_copy(update={"mu": 0.0}))
+    with pytest.raises(PlanningError, match="stuck"):
+        plan_field(field, stuck)
+
+
+@pytest.mark.parametrize("drones", [1, 3, 8])
+def test_many_obstacles_example_plans_for_any_formation(drones: int) -> None:
+    field = load_field_spec(EXAMPLES / "many_obstacles.json")
+    plan = plan_field(field, PlanParams(drones=drones))
+    check_invariants(field, plan)
+
+
+CONCAVE = {
+    "U": Polygon([(0, 0), (120, 0), (120, 90), (80, 90), (80, 30), (40, 30), (40, 90), (0, 90)]),
+    "E": Polygon(
+        [
+            (0, 0),
+            (100, 0),
+            (100, 20),
+            (30, 20),
+            (30, 40),
+            (100, 40),
+            (100, 60),
+            (30, 60),
+            (30, 80),
+            (100, 80),
+            (100, 100),
+            (0, 100),
+        ]
+    ),
+    "L": Polygon([(0, 0), (240, 0), (240, 80), (100, 80), (100, 200), (0, 200)]),
+    "triangle": Polygon([(0, 0), (200, 0), (60, 90)]),
+    "two parcels": MultiPolygon([box(0, 0, 60, 40), box(90, 0, 150, 40)]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CONCAVE))
+def test_lanes_stay_in_the_field_and_drones_spray_only_inside(name: str) -> None:
+    field = Field(boundary=CONCAVE[name], origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams())
+    check_invariants(field, plan)
+    band = 5 * plan.params.swath
+    offsets = [d.offset[1] for d in plan.drones]  # symmetric for 5 drones
+    for lane in plan.lanes:
+        a, b = np.array(lane.start), np.array(lane.end)
+        u = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-u[1], u[0]])
+        # Where some drone line of the lane is inside the field, projected on the lane axis.
+        covered = shapely.union_all(
+            [
+                shapely.LineString([a + o * n, b + o * n]).intersection(field.boundary)
+                for o in offsets
+            ]
+        )
+        spans = [
+            sorted(float(np.dot(np.array(c) - a, u)) for c in g.coords)
+            for g in getattr(covered, "geoms", [covered])
+            if not g.is_empty
+        ]
+        length = float(np.linalg.norm(b - a))
+        flown_outside = (
+            length
+            - shapely.union_all(
+                [
+                    shapely.LineString([(lo, 0), (hi, 0)])
+                    for lo, hi in (sp[:: len(sp) - 1] for sp in spans)
+                ]
+            ).length
+        )
+        # No lane is flown where none of its drones is over the field, but for the joins of
+        # gaps narrower than a band and the push-out of a U-turn at each end.
+        assert flown_outside <= 2 * band + 1e-6, (name, lane, flown_outside)
+    assert coverage_of_lanes(field, plan) > 0.97
+
+
+def test_a_headland_wide_enough_keeps_every_turn_inside_the_field() -> None:
+    field = Field(boundary=box(0, 0, 150, 90), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(headland=8.0))
+    inside = field.boundary.buffer(1e-6)
+    for t in plan.trajectories():
+        assert shapely.contains_xy(inside, t.position[:, 0], t.position[:, 1]).all()
+    assert plan.metrics.headland_area_m2 == pytest.approx(150 * 90 - 134 * 74, rel=1e-6)
