@@ -359,6 +359,9 @@ def step(
         root = np.clip((-uc + np.sqrt(disc)) / np.maximum(uu, 1e-12), 0.0, 1.0)
         alpha = np.minimum(alpha, np.where(need, root, 1.0)[..., None])
     v_new = constrain(v_old + alpha * dv)
+    # The envelopes may add speed (a push outward); scaling back to v_max keeps them met.
+    speed = np.sqrt((v_new * v_new).sum(axis=-1))[..., None]
+    v_new = v_new * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-12))
     state.p = p + 0.5 * (v_old + v_new) * dt
     state.v = v_new
     return (v_new - v_old) / dt

@@ -57,6 +57,7 @@ COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the servic
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
 FILL_OVERLAP = 0.3  # … and the most of it already sprayed
 ACCEL_SLACK = 1.1  # braking alone may ask a little more than a_max; beyond this a plan fails
+YAW_RATE = math.radians(45.0)  # rad/s, PX4's MPC_YAWRAUTO_MAX default
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
 
@@ -102,12 +103,23 @@ def _semicircle(end: np.ndarray, start: np.ndarray, direction: np.ndarray) -> np
     return centre + r * (np.cos(phi) * a + np.sin(phi) * direction)
 
 
-def build_route(lanes: LanePlan) -> Route:
-    """Join the lanes into one path and resample it uniformly in arc length."""
+def build_route(lanes: LanePlan, run_in: float = 0.0) -> Route:
+    """Join the lanes into one path and resample it uniformly in arc length.
+
+    ``run_in`` metres are added before the first lane and after the last, along them, so the
+    formation is at spray speed when it reaches the first sprayed metre and still at speed at
+    the last.
+    """
     pieces: list[np.ndarray] = []
     tags: list[np.ndarray] = []
     turns = 0
     seq = lanes.lanes
+    if run_in > 0 and seq:
+        a, b = np.array(seq[0].start), np.array(seq[0].end)
+        u = (b - a) / max(float(np.hypot(*(b - a))), 1e-9)
+        lead = _line(a - run_in * u, a)[:-1]
+        pieces.append(lead)
+        tags.append(np.full(len(lead), -1))
     for j, lane in enumerate(seq):
         a, b = np.array(lane.start), np.array(lane.end)
         pts = _line(a, b)
@@ -125,6 +137,12 @@ def build_route(lanes: LanePlan) -> Route:
             turns += 1
             pieces.append(conn[1:-1])
             tags.append(np.full(len(conn) - 2, -1))
+    if run_in > 0 and seq:
+        a, b = np.array(seq[-1].start), np.array(seq[-1].end)
+        u = (b - a) / max(float(np.hypot(*(b - a))), 1e-9)
+        tail = _line(b, b + run_in * u)[1:]
+        pieces.append(tail)
+        tags.append(np.full(len(tail), -1))
     raw = np.concatenate(pieces)
     tag = np.concatenate(tags)
     seg = np.hypot(*np.diff(raw, axis=0).T)
@@ -139,6 +157,7 @@ def build_route(lanes: LanePlan) -> Route:
     idx = np.clip(np.searchsorted(s_raw, s, side="right") - 1, 0, len(s_raw) - 2)
     lane = np.where(tag[idx] == tag[idx + 1], tag[idx], -1)
     lane[-1] = tag[-1]
+    lane[0] = tag[0]
     d = np.gradient(xy, axis=0)
     tangent = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
@@ -308,6 +327,36 @@ class WindowFlight:
         return float(self.s[-1])
 
 
+def trim_route(route: Route, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig) -> Route:
+    """The route without its ends where a slot lies in an obstacle's repulsive zone.
+
+    The formation starts and ends at rest on its slots; a slot at rest inside a zone is a
+    goal the drone can only hover near, never reach. So the route begins at its first point
+    with every slot clear of every zone, and ends at its last.
+    """
+    if obs.count == 0:
+        return route
+    clear = np.ones(len(route.s), bool)
+    reach = float(np.abs(slot_off).max()) + 1.3 * cfg.rho0 + 1.0
+    for k, (c, r) in enumerate(zip(*obs.bounding_circles(), strict=True)):
+        cand = np.nonzero(np.hypot(*(route.xy - c).T) < r + reach)[0]
+        if len(cand):
+            d, _, _ = obs.subset(k).distances(route.xy[cand][:, None, :] + slot_off[None])
+            clear[cand] &= (d >= 1.3 * cfg.rho0).all(axis=(1, 2))
+    if not clear.any() or (clear[0] and clear[-1]):
+        return route
+    i0, i1 = int(np.argmax(clear)), len(clear) - 1 - int(np.argmax(clear[::-1]))
+    sl = slice(i0, i1 + 1)
+    return Route(
+        xy=route.xy[sl],
+        s=route.s[sl] - route.s[i0],
+        tangent=route.tangent[sl],
+        curvature=route.curvature[sl],
+        lane=route.lane[sl],
+        turns=route.turns,
+    )
+
+
 def fly_windows(
     windows: list[tuple[float, float]],
     route: Route,
@@ -376,7 +425,9 @@ def fly_windows(
         behind = np.einsum("bnk,bk->bn", goal - state.p, tan) + (sdot * sub)[:, None]
         lag = np.where(blocked, -np.inf, behind).max(axis=1)
         g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
-        profile = np.interp(s, route.s, v)
+        # The profile one route sample ahead: at a standing start (v = 0 at s = 0) the
+        # reference could otherwise never move.
+        profile = np.maximum(np.interp(s, route.s, v), np.interp(s + ds, route.s, v))
         sdot = np.minimum(np.maximum(profile * g, sdot - a_t * sub), sdot + a_t * sub)
         sdot = np.minimum(sdot, profile)
         s = np.minimum(s + sdot * sub, s_end_route)
@@ -732,13 +783,17 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     )
     if not lanes.lanes:
         raise PlanningError("the field yields no lanes for this formation")
-    route = build_route(lanes)
-    v = speed_profile(route, params.speed, params.max_accel)
     c, s = math.cos(lanes.heading), math.sin(lanes.heading)
     fwd, left = np.array([c, s]), np.array([-s, c])
     slot_off = offsets[:, 0:1] * fwd + offsets[:, 1:2] * left  # (N, 2) ENU
     obs = build_obstacles(field, apf.clearance)
-    flight = fly_formation(route, v, slot_off, obs, apf_config(params), params.dt)
+    cfg = apf_config(params)
+    run_in = params.speed**2 / (2 * PROFILE_SHARE * params.max_accel)
+    if params.headland > 0:
+        run_in = min(run_in, params.headland)  # a headland means: stay inside the field
+    route = trim_route(build_route(lanes, run_in), slot_off, obs, cfg)
+    v = speed_profile(route, params.speed, params.max_accel)
+    flight = fly_formation(route, v, slot_off, obs, cfg, params.dt)
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
     tol = params.spray_track_tolerance or params.spray_radius / 2
@@ -789,13 +844,13 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         + h / LAND_SPEED
     )
 
+    yaw_list = _r(formation_yaw(route, flight.s, params.dt, YAW_RATE), 4)
     frame = LocalFrame(*field.origin)
     drones = []
     z = np.full(len(t), h)
     zeros = np.zeros(len(t))
     for i in range(params.drones):
         lon, lat = frame.to_lonlat(pos[:, i, 0], pos[:, i, 1])
-        yaw = _yaw(vel[:, i])
         drones.append(
             DronePlan(
                 index=i,
@@ -812,7 +867,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
                     ax=_r(acc[:, i, 0], 4),
                     ay=_r(acc[:, i, 1], 4),
                     az=_r(zeros, 1),
-                    yaw=_r(yaw, 4),
+                    yaw=yaw_list,
                     spray=flags[:, i].tolist(),
                     lon=_r(lon, 8),
                     lat=_r(lat, 8),
@@ -848,18 +903,26 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     )
 
 
-def _yaw(vel: np.ndarray) -> np.ndarray:
-    """ENU yaw along the velocity; held through stops (no spin at zero speed)."""
-    speed = np.linalg.norm(vel, axis=1)
-    raw = np.arctan2(vel[:, 1], vel[:, 0])
-    moving = speed > 0.3
-    if not moving.any():
-        return np.zeros(len(vel))
-    idx = np.where(moving, np.arange(len(vel)), -1)
-    idx = np.maximum.accumulate(idx)
-    first = int(np.argmax(moving))
-    idx[idx < 0] = first
-    return raw[idx]
+def formation_yaw(route: Route, s: np.ndarray, dt: float, rate: float) -> np.ndarray:
+    """ENU yaw of the whole formation: the route's direction, turned at most ``rate`` rad/s.
+
+    Every drone keeps the formation's heading, also while it works round an obstacle: a
+    sprayer's nozzles do not care, and a yaw that followed each detour's velocity would spin
+    the drone whenever it slows through zero. At a sharp transit corner, where the route's
+    direction jumps, the yaw turns at the rate limit (PX4's MPC_YAWRAUTO_MAX is 45°/s).
+    """
+    _, tan, _ = _route_at(route, s)
+    target = np.unwrap(np.arctan2(tan[:, 1], tan[:, 0]))
+    step = rate * dt
+    out = np.empty_like(target)
+    out[0] = target[0]
+    jumps = np.abs(np.diff(target)) > step
+    if not jumps.any():
+        out[:] = target
+    else:
+        for k in range(1, len(target)):  # only where the route turns faster than the limit
+            out[k] = out[k - 1] + np.clip(target[k] - out[k - 1], -step, step)
+    return (out + np.pi) % (2 * np.pi) - np.pi
 
 
 def _r(a: np.ndarray, nd: int) -> list[float]:
