@@ -44,11 +44,16 @@ equally), so two drones crowding round one obstacle cannot close below ``s_min``
 
 Kinematics (paper: ``v = F/m_p·δ``): the velocity command is the goal's own velocity (feed-
 forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/m_p``, capped at
-``v_max``. Two safety layers of ours keep the output flyable: the component of the command
-toward any obstacle is limited to ``√(2·a_brake·(d − d_stop))`` (a drone that honours ``a_max``
-can always stop before the grown surface), and the velocity changes by at most ``a_max·dt`` per
-step. Heading follows the paper, ``ψ = atan2(F_y, F_x)`` of the resulting motion;
-``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the horizontal plane.
+``v_max``; the pull is also limited to ``√(2·a_brake·|g − p|)`` so a drone settles on a goal
+rather than orbiting it. Three safety layers of ours keep the output flyable: the speed toward
+any obstacle is limited to the discrete braking envelope of ``d − d_stop``
+(``u = −a·dt + √((a·dt)² + 2a·gap)``, so a drone at the envelope is still inside it after the
+step), the closing speed of every pair of drones likewise, and the velocity changes by at most
+``a_max·dt`` per step with the envelopes served first from that budget. The paper's heading
+``ψ = atan2(F_y, F_x)`` is not used for the yaw setpoint: the planner yaws the formation along
+its route (a sprayer's nozzles do not care, and a yaw that followed each detour would spin the
+drone whenever it slows through zero); ``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the
+horizontal plane.
 """
 
 from __future__ import annotations
@@ -67,18 +72,22 @@ LOOK_AHEAD = 2.0  # s: the side is chosen toward where the moving goal will be
 
 @dataclass(frozen=True)
 class ApfConfig:
-    """Gains and limits (see module docstring for where each enters)."""
+    """Gains and limits (see module docstring for where each enters).
 
-    a1: float = 1.0
-    a2: float = 0.6
+    The defaults are the planner's (``gcs.planning.plan.ApfParams``), so that what the tests
+    fly is what plans fly.
+    """
+
+    a1: float = 2.0
+    a2: float = 1.2
     formation_radius: float = 15.0
-    b: float = 4.0
-    rho0: float = 3.0
+    b: float = 1.0
+    rho0: float = 2.0
     mu: float = 1.5
     loop_floor: float = 0.2
     separation: float = 1.5
-    separation_rho: float = 1.0
-    b_sep: float = 2.0
+    separation_rho: float = 1.5
+    b_sep: float = 3.0
     gain: float = 1.0  # δ / m_p [s/kg · kg] so that a1 is in 1/s
     v_max: float = 6.0
     a_max: float = 2.0
@@ -186,7 +195,7 @@ class Obstacles:
         )
 
 
-def _perp(v: np.ndarray) -> np.ndarray:
+def perp(v: np.ndarray) -> np.ndarray:
     """ẑ × v for (…, 2) vectors: rotate counter-clockwise by 90°."""
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
@@ -196,14 +205,6 @@ def repulsion_magnitude(d: np.ndarray, rho: float, b: float) -> np.ndarray:
     dc = np.maximum(d, D_MIN)
     mag = (2.0 * b / rho) * (rho / dc - dc / rho)
     return np.where(d < rho, mag, 0.0)
-
-
-def attraction(p: np.ndarray, goal: np.ndarray, cfg: ApfConfig) -> np.ndarray:
-    """F_pt = a(l)·(g − p) with the a1/a2 switch at R_p."""
-    e = goal - p
-    dist = np.linalg.norm(e, axis=-1, keepdims=True)
-    a = np.where(dist < cfg.formation_radius, cfg.a1, cfg.a2)
-    return a * e
 
 
 @dataclass
@@ -297,7 +298,7 @@ def step(
                 # is released to its goal instead of being carried round a second time.
                 into = (nrm * f_pt[:, :, None, :]).sum(axis=-1) < 0
                 active = in_zone & (state.side != 0) & into
-                tangent = _perp(nrm) * state.side[..., None]
+                tangent = perp(nrm) * state.side[..., None]
                 f_push = f_push + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(2)
         else:
             state.side[d > HYSTERESIS * cfg.rho0] = 0

@@ -27,7 +27,16 @@ class Origin(BaseModel):
 
 
 class ApfParams(BaseModel):
-    """Gains of the improved APF (see gcs.planning.apf for the equations)."""
+    """Gains of the improved APF (see gcs.planning.apf for the equations).
+
+    Why these defaults: ``clearance`` 1.2 m is an X9-class sprayer's half-span (~0.75 m) plus
+    what the autopilot may stray from its track in gusts; ``rho0`` 2 m shapes the deflection
+    only: safety near obstacles comes from the braking envelope, which is what the paper's
+    ρ0 = 0.5 m (far below the stopping distance at spray speed, v²/2a ≈ 8 m) cannot give by
+    itself; a larger ρ0 leaves more unsprayed ground round every obstacle. ``separation`` 1.5 m
+    is below the 3 m slot spacing of a 1.5 m spray radius; ``a1`` 2/s pulls a drone back onto
+    its lane in about a second.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -47,13 +56,12 @@ class ApfParams(BaseModel):
     separation_rho: float = Field(1.5, gt=0, description="inter-drone repulsion reach [m]")
     b_sep: float = Field(3.0, ge=0, description="inter-drone repulsion gain [m/s]")
     formation_mass: float = Field(1.0, gt=0, description="m_p in v = F/m_p·δ (scales gains)")
-    lookahead: float = Field(4.0, gt=0, description="leader's goal distance ahead on route [m]")
 
 
 class PlanParams(BaseModel):
     """Fleet, spray and planner parameters a plan was made with."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     drones: int = Field(5, ge=1, le=50)
     spray_radius: float = Field(1.5, gt=0, le=20, description="spray radius at spray height [m]")

@@ -33,7 +33,7 @@ import shapely
 from scipy import ndimage
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
-from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, step
+from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, perp, step
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
 from gcs.planning.formation import band_width, formation_offsets, swath_width
 from gcs.planning.lanes import LanePlan, plan_lanes
@@ -61,7 +61,9 @@ YAW_RATE = math.radians(45.0)  # rad/s, PX4's MPC_YAWRAUTO_MAX default
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
 
-# The paper's simulation values (its Table 1); everything else keeps our defaults.
+# The paper's simulation values (its Table 1: ρ0 = 0.5 m, R_p = 15 m); everything else keeps
+# our defaults. The paper's drones are points: its preset gets a clearance of 0.3 m only (not
+# in the paper), so that the comparison stays about ρ0 and not about the drone's size.
 PAPER_APF = {"rho0": 0.5, "formation_radius": 15.0, "clearance": 0.3}
 
 
@@ -453,9 +455,15 @@ def fly_windows(
     else:
         stuck = int(np.argmax(done_at < 0))
         xy_stuck, _, _ = _route_at(route, s[stuck : stuck + 1])
+        slot = xy_stuck[0] + slot_off
+        drone = int(np.argmax(np.linalg.norm(state.p[stuck] - slot, axis=1)))
+        d, _, centre = obs.distances(state.p[stuck, drone][None])
+        j = int(np.argmin(d[0]))
         raise PlanningError(
             f"the formation is stuck near s = {s[stuck]:.1f} m of the route (at "
-            f"{xy_stuck[0, 0]:.1f}, {xy_stuck[0, 1]:.1f}): a drone cannot get round an obstacle"
+            f"{xy_stuck[0, 0]:.1f}, {xy_stuck[0, 1]:.1f}): drone {drone} at "
+            f"({state.p[stuck, drone, 0]:.1f}, {state.p[stuck, drone, 1]:.1f}) cannot get round "
+            f"the obstacle at ({centre[0, j, 0]:.1f}, {centre[0, j, 1]:.1f})"
         )
     S, P, V, A = (np.stack(r) for r in (rec_s, rec_p, rec_v, rec_a))
     return [
@@ -519,7 +527,7 @@ def fly_formation(
             xy, tan, _ = _route_at(route, s)
             k = np.minimum((s / ds).astype(int), len(route.s) - 1)
             # Exact acceleration of the profile: a_t along the path, v²κ across it.
-            acc = a_t[:, None] * tan + (sp**2 * route.curvature[k])[:, None] * _left(tan)
+            acc = a_t[:, None] * tan + (sp**2 * route.curvature[k])[:, None] * perp(tan)
             ts.append(times)
             ss.append(s)
             poss.append(xy[:, None, :] + slot_off[None])
@@ -578,11 +586,6 @@ def profile_at(
     tt = np.clip(times - tau[i], 0.0, tau[i + 1] - tau[i])
     s = route.s[i] + v[i] * tt + 0.5 * a * tt**2
     return s, v[i] + a * tt, a
-
-
-def _left(u: np.ndarray) -> np.ndarray:
-    """Unit vectors (…, 2) turned 90° counter-clockwise."""
-    return np.stack([-u[..., 1], u[..., 0]], axis=-1)
 
 
 def _interp_rows(times: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -713,16 +716,12 @@ def sprayable_region(field: Field, buffer: float, spray_radius: float = 0.0) -> 
     ``buffer`` plus the spray radius: a hole is a no-spray zone (a pond, a garden), so no part
     of the swath may land in it, while spray reaching a tree trunk does no harm.
     """
-    holes = [shapely.Polygon(r) for p in _polys(field.boundary) for r in p.interiors]
+    holes = list(field.holes)
     cut = [o.footprint.buffer(buffer) for o in field.obstacles]
     cut += [h.buffer(buffer + spray_radius) for h in holes]
     region = field.boundary.difference(shapely.union_all(cut)) if cut else field.boundary
     shapely.prepare(region)
     return region
-
-
-def _polys(geom: shapely.Geometry) -> list[shapely.Polygon]:
-    return list(getattr(geom, "geoms", [geom]))
 
 
 def obstacle_clearance(field: Field, pos: np.ndarray) -> np.ndarray:

@@ -207,7 +207,7 @@ def test_ambiguous_follower_takes_the_leaders_side_and_a_clear_one_keeps_its_own
     Follower 1's goal is dead behind the obstacle (cross product 0): on its own it would go
     counter-clockwise (+1). Follower 2 has a clear side of its own, opposite the leader's.
     """
-    cfg = ApfConfig(separation=1.0, separation_rho=0.5)
+    cfg = ApfConfig(separation=1.0, separation_rho=0.5, rho0=3.0)
     obs = one_obstacle()
     p_up, g_up = _formation_entry(2.0, leader_x)  # leader above: its side is −1
     p_dn, g_dn = _formation_entry(-2.0, leader_x)  # leader below: its side is +1
@@ -224,7 +224,7 @@ def test_ambiguous_follower_takes_the_leaders_side_and_a_clear_one_keeps_its_own
 
 def test_ambiguous_follower_joins_the_side_the_leader_already_holds() -> None:
     """The leader engaged earlier with a side its current geometry would not give."""
-    cfg = ApfConfig(separation=1.0, separation_rho=0.5)
+    cfg = ApfConfig(separation=1.0, separation_rho=0.5, rho0=3.0)
     obs = one_obstacle()
     p, goal = _formation_entry(2.0)  # the leader's own geometry now says −1
     state = new_state(p, np.zeros((3, 2)), obs.count)
