@@ -252,7 +252,11 @@ def _route_at(route: Route, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     i = np.minimum(f.astype(int), len(route.s) - 2)
     w = (f - i)[..., None]
     xy = route.xy[i] * (1 - w) + route.xy[i + 1] * w
-    return xy, route.tangent[i], route.lane[i]
+    # The direction of the route segment the point is on: positions are interpolated along
+    # that chord, so velocities along it are consistent with them.
+    chord = route.xy[i + 1] - route.xy[i]
+    tangent = chord / np.maximum(np.linalg.norm(chord, axis=-1, keepdims=True), 1e-12)
+    return xy, tangent, route.lane[i]
 
 
 @dataclass(frozen=True)

@@ -101,7 +101,7 @@ def test_paper_field_plan_is_safe_and_covers_every_lane(paper) -> None:
         # Samples are consistent: position advances by the mean velocity of each step.
         v_fd = np.diff(t.position, axis=0) / np.diff(t.t)[:, None]
         v_mid = 0.5 * (t.velocity[1:] + t.velocity[:-1])
-        assert np.linalg.norm(v_fd - v_mid, axis=1).max() < 0.15
+        assert np.linalg.norm(v_fd - v_mid, axis=1).max() < 0.08
 
 
 def test_predicted_coverage_is_filled_in_and_bounded(paper) -> None:
