@@ -252,10 +252,10 @@ def _route_at(route: Route, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     i = np.minimum(f.astype(int), len(route.s) - 2)
     w = (f - i)[..., None]
     xy = route.xy[i] * (1 - w) + route.xy[i + 1] * w
-    # The direction of the route segment the point is on: positions are interpolated along
-    # that chord, so velocities along it are consistent with them.
-    chord = route.xy[i + 1] - route.xy[i]
-    tangent = chord / np.maximum(np.linalg.norm(chord, axis=-1, keepdims=True), 1e-12)
+    # The sample tangents interpolated like the positions: smooth, and over each segment on
+    # average along its chord, so velocities stay consistent with the positions.
+    tangent = route.tangent[i] * (1 - w) + route.tangent[i + 1] * w
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-12)
     return xy, tangent, route.lane[i]
 
 
@@ -553,7 +553,9 @@ def fly_formation(
         v0 = float(np.interp(f.s_start, route.s, v))
         p_all = np.concatenate([xy0[:, None, :] + slot_off[None], f.pos])
         v_all = np.concatenate([np.repeat((v0 * tan0)[:, None, :], n, axis=1), f.vel])
-        a_all = np.concatenate([f.acc[:1], f.acc])
+        # Central differences of the flown velocities: the step's own (v_new − v_old)/h
+        # belongs half a step earlier than the state it ends in.
+        a_all = np.gradient(v_all, h, axis=0)
         ts.append(times)
         ss.append(np.interp(times, grid_t, grid_s))
         poss.append(_interp_rows(times, grid_t, p_all))
