@@ -1,0 +1,8 @@
+"""``python -m gcs.sim``: the ``gcs sim`` command without the rest of the CLI."""
+
+import sys
+
+from gcs.cli_sim import main
+
+if __name__ == "__main__":
+    sys.exit(main())

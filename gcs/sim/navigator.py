@@ -1,0 +1,611 @@
+"""PX4's navigator and flight tasks, simplified: what each auto mode asks the controller for.
+
+Every auto mode drives a **carrot**: a position/velocity/acceleration setpoint that moves toward
+the mode's target with the mode's speed and acceleration limits, and is handed to the position
+controller as feed-forward (PX4's jerk-limited trajectory generator, without the jerk limit)::
+
+    d = target − p_c;   v_des = d̂ · min(v_max, √(v_end² + 2 a_max ‖d‖))   (xy and z separately)
+    v_c ← v_c + clip(v_des − v_c, a_max dt);   p_c ← p_c + v_c dt;   a_c = Δv_c / dt
+
+so it brakes to stop at a target (``v_end`` = 0) or passes a waypoint at the corner speed
+``v_end = v_cruise · max(0, cos θ)`` (θ the turn angle to the next leg), cutting the corner inside
+the acceptance radius as PX4 does.
+
+Modes, with PX4's parameters:
+
+- Hold (AUTO.LOITER): stop at the braking point ``p + v|v|/(2a)``, or fly to a DO_REPOSITION
+  target at its speed (default MPC_XY_CRUISE) and hold there.
+- Takeoff: climb at MPC_TKO_SPEED above the start point to the target altitude; done within
+  NAV_MC_ALT_RAD of it, then Hold at the braking point — which is why a 10 m takeoff settles
+  at ≈ 9.5 m (px4-wire.md: 9.3–9.7 m).
+- Land: hold the entry point horizontally, descend at MPC_Z_V_AUTO_DN above MPC_LAND_ALT1,
+  MPC_LAND_SPEED below MPC_LAND_ALT2, linear between (velocity control in z, as PX4).
+- Descend (no position): level attitude, no horizontal control, the landing descent profile.
+- Return (RTL_TYPE 0): climb to the return altitude (RTL_RETURN_ALT, lowered to the cone
+  RTL_CONE_ANG near home but not below RTL_DESCEND_ALT; never below the current altitude), fly
+  home at MPC_XY_CRUISE, descend to RTL_DESCEND_ALT, wait RTL_LAND_DELAY (−1: forever), land.
+- Mission: items in order. DO items (DO_CHANGE_SPEED, DO_SET_ACTUATOR, DO_SET_SERVO,
+  DO_JUMP) run instantly; NAV_WAYPOINT (param1 hold, param2 acceptance radius, param4 yaw),
+  NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_DELAY, NAV_TAKEOFF, NAV_LAND,
+  NAV_RETURN_TO_LAUNCH. Reached = within NAV_ACC_RAD (or param2) horizontally and NAV_MC_ALT_RAD
+  vertically; MISSION_ITEM_REACHED is sent then. Started on the ground, it first climbs
+  vertically to max(MIS_TAKEOFF_ALT, first item's altitude), as PX4 inserts a takeoff.
+- Position (POSCTL) from MANUAL_CONTROL: sticks → horizontal velocity (MPC_VEL_MANUAL) in the
+  heading frame, throttle → climb rate, r → yaw rate; centred sticks brake and hold.
+
+Heading: toward the target in missions, Return and repositions farther than 2 m (PX4's
+MPC_YAW_MODE 0), an item's param4 if given, else kept; rate-limited by MPC_YAWRAUTO_MAX.
+
+Simplifications: no jerk limit, no terrain (flat ground at each vehicle's origin), no rally
+points in Return, no VTOL items, takeoff and land ignore their latitude/longitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs.sim.mission import AMSL_FRAMES, MissionItem
+from gcs.sim.px4 import MAV, NavState
+
+if TYPE_CHECKING:
+    from gcs.sim.autopilot import Autopilot
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass
+class Carrot:
+    """The moving setpoint of the auto modes (ENU)."""
+
+    p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    a: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def reset(self, p: np.ndarray, v: np.ndarray | None = None) -> None:
+        self.p = np.array(p, dtype=float)
+        self.v = np.zeros(3) if v is None else np.array(v, dtype=float)
+        self.a = np.zeros(3)
+
+    def track(
+        self,
+        target: np.ndarray,
+        v_xy: float,
+        v_up: float,
+        v_dn: float,
+        a_xy: float,
+        a_z: float,
+        dt: float,
+        v_end_xy: float = 0.0,
+    ) -> None:
+        v_old = self.v.copy()
+        # horizontal
+        d = target[:2] - self.p[:2]
+        dist = float(np.hypot(d[0], d[1]))
+        if dist > 1e-9:
+            speed = min(v_xy, math.sqrt(v_end_xy * v_end_xy + 2.0 * a_xy * dist))
+            v_des = d / dist * speed
+        else:
+            v_des = np.zeros(2)
+        dv = v_des - self.v[:2]
+        n = float(np.hypot(dv[0], dv[1]))
+        lim = a_xy * dt
+        if n > lim:
+            dv *= lim / n
+        self.v[:2] += dv
+        stepv = self.v[:2] * dt
+        if float(np.hypot(stepv[0], stepv[1])) >= dist:
+            self.p[:2] = target[:2]
+            if v_end_xy <= 0.0:
+                self.v[:2] = 0.0
+        else:
+            self.p[:2] += stepv
+        # vertical
+        dz = float(target[2] - self.p[2])
+        vmax = v_up if dz > 0 else v_dn
+        vz_des = math.copysign(min(vmax, math.sqrt(2.0 * a_z * abs(dz))), dz) if dz else 0.0
+        dvz = float(np.clip(vz_des - self.v[2], -a_z * dt, a_z * dt))
+        self.v[2] += dvz
+        if abs(self.v[2] * dt) >= abs(dz):
+            self.p[2] = target[2]
+            self.v[2] = 0.0
+        else:
+            self.p[2] += self.v[2] * dt
+        self.a = (self.v - v_old) / dt
+
+
+class Navigator:
+    """Per-vehicle auto-mode logic; writes trajectory setpoints into the fleet physics."""
+
+    def __init__(self, ap: Autopilot) -> None:
+        self.ap = ap
+        self.carrot = Carrot()
+        self.mode: NavState | None = None
+        self.phase = ""
+        self.target = np.zeros(3)
+        self.speed: float | None = None  # DO_CHANGE_SPEED / reposition override
+        self.yaw_sp = float("nan")
+        self.phase_t = 0.0
+        self.reposition: np.ndarray | None = None
+        self.reposition_speed: float | None = None
+        self.reposition_yaw = float("nan")
+        self.takeoff_alt: float | None = None
+        # mission execution
+        self.item_seq = -1
+        self.item_reached = False
+        self.hold_until: float | None = None
+        self.jumps: dict[int, int] = {}
+        self.need_takeoff = False
+        self.finished = False
+
+    # -- helpers -------------------------------------------------------------------------------
+
+    @property
+    def _est_p(self) -> np.ndarray:
+        return self.ap.phys.est_p[self.ap.i]
+
+    @property
+    def _est_v(self) -> np.ndarray:
+        return self.ap.phys.est_v[self.ap.i]
+
+    def _yaw(self) -> float:
+        return float(self.ap.phys.att[self.ap.i, 2])
+
+    def _p(self, name: str) -> float:
+        return self.ap.params.get(name)
+
+    def cruise(self) -> float:
+        v = self.speed if self.speed is not None else self._p("MPC_XY_CRUISE")
+        return max(0.1, min(v, self._p("MPC_XY_VEL_MAX")))
+
+    def braking_point(self) -> np.ndarray:
+        p, v = self._est_p.copy(), self._est_v
+        a_xy = max(self._p("MPC_ACC_HOR"), 0.1)
+        p[:2] += v[:2] * np.hypot(v[0], v[1]) / (2.0 * a_xy)
+        a_z = max(self._p("MPC_ACC_UP_MAX") if v[2] > 0 else self._p("MPC_ACC_DOWN_MAX"), 0.1)
+        p[2] += v[2] * abs(v[2]) / (2.0 * a_z)
+        return p
+
+    def _track(
+        self,
+        target: np.ndarray,
+        v_xy: float,
+        dt: float,
+        v_end: float = 0.0,
+        v_up: float | None = None,
+        v_dn: float | None = None,
+    ) -> None:
+        self.carrot.track(
+            target,
+            v_xy,
+            self._p("MPC_Z_V_AUTO_UP") if v_up is None else v_up,
+            self._p("MPC_Z_V_AUTO_DN") if v_dn is None else v_dn,
+            max(self._p("MPC_ACC_HOR"), 0.1),
+            max(min(self._p("MPC_ACC_UP_MAX"), self._p("MPC_ACC_DOWN_MAX")), 0.1),
+            dt,
+            v_end,
+        )
+
+    def _face(self, target: np.ndarray, dt: float, fixed_yaw: float = float("nan")) -> None:
+        if math.isfinite(fixed_yaw):
+            desired = fixed_yaw
+        else:
+            d = target[:2] - self._est_p[:2]
+            if float(np.hypot(d[0], d[1])) > 2.0:
+                desired = math.atan2(d[1], d[0])
+            else:
+                desired = self.yaw_sp if math.isfinite(self.yaw_sp) else self._yaw()
+        cur = self.yaw_sp if math.isfinite(self.yaw_sp) else self._yaw()
+        lim = math.radians(max(self._p("MPC_YAWRAUTO_MAX"), 1.0)) * dt
+        self.yaw_sp = wrap(cur + float(np.clip(wrap(desired - cur), -lim, lim)))
+
+    def _emit(
+        self, idle: bool = False, z_velocity: float | None = None, level: bool = False
+    ) -> None:
+        c = self.carrot
+        if level:  # Descend: no horizontal position or velocity control
+            self.ap.phys.set_traj(
+                self.ap.i,
+                pos=np.array([np.nan, np.nan, np.nan]),
+                vel=np.array([np.nan, np.nan, z_velocity or 0.0]),
+                acc=np.array([0.0, 0.0, np.nan]),
+                yaw=self.yaw_sp,
+                idle=idle,
+            )
+            return
+        pos = c.p.copy()
+        vel = c.v.copy()
+        acc = c.a.copy()
+        if z_velocity is not None:
+            pos[2] = np.nan
+            vel[2] = z_velocity
+            acc[2] = np.nan
+        self.ap.phys.set_traj(self.ap.i, pos=pos, vel=vel, acc=acc, yaw=self.yaw_sp, idle=idle)
+
+    def landing_speed(self) -> float:
+        h = float(self._est_p[2])
+        hi, lo = self._p("MPC_LAND_ALT1"), self._p("MPC_LAND_ALT2")
+        fast, slow = self._p("MPC_Z_V_AUTO_DN"), self._p("MPC_LAND_SPEED")
+        if h >= hi:
+            return fast
+        if h <= lo or hi <= lo:
+            return slow
+        return slow + (fast - slow) * (h - lo) / (hi - lo)
+
+    # -- mode entry ----------------------------------------------------------------------------
+
+    def enter(self, mode: NavState, now: float) -> None:
+        self.mode = mode
+        self.phase_t = now
+        self.carrot.reset(self._est_p, self._est_v)
+        self.yaw_sp = self._yaw()
+        if mode == NavState.AUTO_LOITER:
+            self.phase = "hold"
+            self.target = self.braking_point()
+            if self.reposition is not None:
+                self.target = self.reposition.copy()
+                self.phase = "reposition"
+        elif mode == NavState.AUTO_TAKEOFF:
+            self.phase = "climb"
+            alt = self.takeoff_alt if self.takeoff_alt is not None else self._default_takeoff()
+            self.target = np.array([*self._est_p[:2], alt])
+        elif mode in (NavState.AUTO_LAND, NavState.DESCEND):
+            self.phase = "land"
+            self.target = self.braking_point()
+        elif mode == NavState.AUTO_RTL:
+            self._enter_rtl()
+        elif mode == NavState.AUTO_MISSION:
+            self._enter_mission(now)
+        elif mode == NavState.POSCTL:
+            self.phase = "manual"
+            self.target = self.braking_point()
+
+    def _default_takeoff(self) -> float:
+        return self.ap.home_enu[2] + self._p("MIS_TAKEOFF_ALT")
+
+    # -- per tick ------------------------------------------------------------------------------
+
+    def update(self, mode: NavState, now: float, dt: float) -> None:
+        """One navigation tick in ``mode`` (not called for OFFBOARD or with motors off)."""
+        if mode != self.mode:
+            self.enter(mode, now)
+        landed = bool(self.ap.phys.landed[self.ap.i])
+        if mode == NavState.AUTO_LOITER:
+            if landed:
+                self._ground_idle()
+                return
+            v = self.cruise()
+            if self.phase == "reposition" and self.reposition_speed:
+                v = max(0.1, min(self.reposition_speed, self._p("MPC_XY_VEL_MAX")))
+            self._face(
+                self.target, dt, self.reposition_yaw if self.phase == "reposition" else float("nan")
+            )
+            self._track(self.target, v, dt)
+            self._emit()
+        elif mode == NavState.AUTO_TAKEOFF:
+            self._track(self.target, self.cruise(), dt, v_up=self._p("MPC_TKO_SPEED"))
+            self._emit()
+            if self._est_p[2] >= self.target[2] - self._p("NAV_MC_ALT_RAD"):
+                self.ap.on_takeoff_done()
+        elif mode in (NavState.AUTO_LAND, NavState.DESCEND):
+            self._land(dt, level=mode == NavState.DESCEND or not self.ap.position_valid)
+        elif mode == NavState.AUTO_RTL:
+            self._rtl(now, dt, landed)
+        elif mode == NavState.AUTO_MISSION:
+            self._mission(now, dt, landed)
+        elif mode == NavState.POSCTL:
+            self._manual(dt, landed)
+
+    def _ground_idle(self) -> None:
+        self.carrot.reset(self._est_p)
+        self.yaw_sp = self._yaw()
+        self._emit(idle=True)
+
+    def _land(self, dt: float, level: bool = False) -> None:
+        if bool(self.ap.phys.landed[self.ap.i]):
+            self._ground_idle()
+            return
+        speed = self.landing_speed()
+        if level:
+            self._emit(z_velocity=-speed, level=True)
+            return
+        tgt = np.array([self.target[0], self.target[1], self._est_p[2]])
+        self._track(tgt, self.cruise(), dt)
+        self.carrot.p[2] = self._est_p[2]
+        self._emit(z_velocity=-speed)
+
+    # -- return --------------------------------------------------------------------------------
+
+    def _enter_rtl(self) -> None:
+        home = self.ap.home_enu
+        p = self._est_p
+        dist = float(np.hypot(*(p[:2] - home[:2])))
+        ret = self._p("RTL_RETURN_ALT")
+        cone = self._p("RTL_CONE_ANG")
+        if 0.0 < cone < 90.0:
+            ret = min(ret, max(self._p("RTL_DESCEND_ALT"), dist / math.tan(math.radians(cone))))
+        self.rtl_alt = max(float(p[2]), home[2] + ret)
+        self.phase = "climb" if p[2] < self.rtl_alt - 0.5 else "return"
+        self.target = np.array([p[0], p[1], self.rtl_alt])
+
+    def _rtl(self, now: float, dt: float, landed: bool) -> None:
+        home = self.ap.home_enu
+        if landed and self.phase != "land":
+            self._ground_idle()
+            return
+        alt_rad = self._p("NAV_MC_ALT_RAD")
+        if self.phase == "climb":
+            self._track(self.target, self.cruise(), dt)
+            self._emit()
+            if self._est_p[2] >= self.rtl_alt - alt_rad:
+                self.phase = "return"
+        elif self.phase == "return":
+            self.target = np.array([home[0], home[1], self.rtl_alt])
+            self._face(self.target, dt)
+            self._track(self.target, self.cruise(), dt)
+            self._emit()
+            if float(np.hypot(*(self._est_p[:2] - home[:2]))) < self._p("NAV_ACC_RAD"):
+                self.phase = "descend"
+                desc = home[2] + self._p("RTL_DESCEND_ALT")
+                self.target = np.array([home[0], home[1], min(self.rtl_alt, desc)])
+        elif self.phase == "descend":
+            self._track(self.target, self.cruise(), dt)
+            self._emit()
+            if abs(self._est_p[2] - self.target[2]) < alt_rad:
+                self.phase = "loiter"
+                self.phase_t = now
+        elif self.phase == "loiter":
+            self._track(self.target, self.cruise(), dt)
+            self._emit()
+            delay = self._p("RTL_LAND_DELAY")
+            if delay >= 0.0 and now - self.phase_t >= delay:
+                self.phase = "land"
+                self.ap.statustext(MAV.MAV_SEVERITY_INFO, "RTL: land at home")
+        else:
+            self.target = np.array([home[0], home[1], self._est_p[2]])
+            self._land(dt)
+
+    # -- mission ---------------------------------------------------------------------------------
+
+    def _items(self) -> list[MissionItem]:
+        return self.ap.missions.plans[0]
+
+    def item_target(self, it: MissionItem) -> np.ndarray:
+        """A positional item → ENU target in this vehicle's frame (0, 0 = current position)."""
+        p = self._est_p
+        if it.x == 0 and it.y == 0:
+            xy = p[:2].copy()
+        else:
+            x, y = self.ap.frame.to_enu(it.lon, it.lat)
+            xy = np.array([float(x), float(y)])
+        if not math.isfinite(it.z):
+            z = float(p[2])
+        elif it.frame in AMSL_FRAMES:
+            z = it.z - self.ap.origin_alt
+        else:
+            z = it.z + self.ap.home_enu[2]
+        return np.array([xy[0], xy[1], z])
+
+    def _enter_mission(self, now: float) -> None:
+        self.finished = False
+        self.item_seq = -1
+        self.jumps = {}
+        self.need_takeoff = bool(self.ap.phys.landed[self.ap.i])
+        self._start_item(self.ap.mission_current, now)
+
+    def _start_item(self, seq: int, now: float) -> None:
+        """Run DO items from ``seq`` until a NAV item (which becomes current)."""
+        items = self._items()
+        guard = 0
+        while 0 <= seq < len(items) and guard < 1000:
+            guard += 1
+            it = items[seq]
+            if it.command == MAV.MAV_CMD_DO_JUMP:
+                target = int(it.param1)
+                repeat = int(it.param2)
+                done = self.jumps.get(seq, 0)
+                if (repeat < 0 or done < repeat) and 0 <= target < len(items):
+                    self.jumps[seq] = done + 1
+                    seq = target
+                else:
+                    seq += 1
+                continue
+            if it.command not in (
+                MAV.MAV_CMD_NAV_WAYPOINT,
+                MAV.MAV_CMD_NAV_LOITER_UNLIM,
+                MAV.MAV_CMD_NAV_LOITER_TIME,
+                MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                MAV.MAV_CMD_NAV_LAND,
+                MAV.MAV_CMD_NAV_TAKEOFF,
+                MAV.MAV_CMD_NAV_DELAY,
+            ):
+                self.ap.run_mission_do_item(it)
+                self.ap.set_mission_current(seq + 1 if seq + 1 < len(items) else seq)
+                seq += 1
+                continue
+            break
+        if not 0 <= seq < len(items):
+            self.finished = True
+            self.ap.on_mission_finished()
+            return
+        self.item_seq = seq
+        self.item_reached = False
+        self.hold_until = None
+        self.phase = "item"
+        self.phase_t = now
+        it = items[seq]
+        self.ap.set_mission_current(seq)
+        if it.command in (MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV.MAV_CMD_NAV_DELAY):
+            self.target = self._est_p.copy()
+        elif it.command == MAV.MAV_CMD_NAV_LAND:
+            t = self.item_target(it)
+            self.target = np.array([t[0], t[1], self._est_p[2]])
+        else:
+            self.target = self.item_target(it)
+        if self.need_takeoff and it.command != MAV.MAV_CMD_NAV_LAND:
+            alt = max(self._default_takeoff(), self.target[2])
+            self.takeoff_target = np.array([*self._est_p[:2], alt])
+            self.phase = "takeoff"
+        if it.command == MAV.MAV_CMD_NAV_TAKEOFF:
+            self.target = np.array([*self._est_p[:2], self.target[2]])
+
+    def _next_leg_speed(self, seq: int) -> float:
+        """Corner speed at the current waypoint: cruise · max(0, cos θ) (0 if it stops there)."""
+        items = self._items()
+        it = items[seq]
+        if it.command != MAV.MAV_CMD_NAV_WAYPOINT or (math.isfinite(it.param1) and it.param1 > 0):
+            return 0.0
+        nxt = None
+        for k in range(seq + 1, len(items)):
+            if items[k].command == MAV.MAV_CMD_NAV_WAYPOINT:
+                nxt = items[k]
+                break
+            if items[k].command in (
+                MAV.MAV_CMD_NAV_LOITER_UNLIM,
+                MAV.MAV_CMD_NAV_LOITER_TIME,
+                MAV.MAV_CMD_NAV_LAND,
+                MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                MAV.MAV_CMD_NAV_DELAY,
+                MAV.MAV_CMD_DO_JUMP,
+            ):
+                return 0.0
+        if nxt is None:
+            return 0.0
+        a = self.target[:2] - self.carrot.p[:2]
+        b = self.item_target(nxt)[:2] - self.target[:2]
+        na, nb = float(np.hypot(*a)), float(np.hypot(*b))
+        if na < 1e-3 or nb < 1e-3:
+            return 0.0
+        cos_t = float(np.dot(a, b) / (na * nb))
+        return self.cruise() * max(0.0, cos_t)
+
+    def _mission(self, now: float, dt: float, landed: bool) -> None:
+        items = self._items()
+        if self.finished or not 0 <= self.item_seq < len(items):
+            if landed:
+                self._ground_idle()
+            else:
+                self._track(self.carrot.p, self.cruise(), dt)
+                self._emit()
+            return
+        it = items[self.item_seq]
+        if self.phase == "takeoff":
+            if not self.ap.armed:
+                self._ground_idle()
+                return
+            self._track(self.takeoff_target, self.cruise(), dt, v_up=self._p("MPC_TKO_SPEED"))
+            self._emit()
+            if self._est_p[2] >= self.takeoff_target[2] - self._p("NAV_MC_ALT_RAD"):
+                self.need_takeoff = False
+                self.phase = "item"
+                if it.command == MAV.MAV_CMD_NAV_TAKEOFF:
+                    self._item_done(now)
+            return
+        if landed and it.command != MAV.MAV_CMD_NAV_LAND:
+            self._ground_idle()
+            return
+        cmd = it.command
+        if cmd == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.ap.send_item_reached(self.item_seq)
+            self.finished = True
+            self.ap.mission_rtl()
+            return
+        if cmd == MAV.MAV_CMD_NAV_DELAY:
+            self._track(self.target, self.cruise(), dt)
+            self._emit()
+            if self.hold_until is None:
+                self.hold_until = now + max(0.0, it.param1 if math.isfinite(it.param1) else 0.0)
+            if now >= self.hold_until:
+                self._item_done(now)
+            return
+        if cmd == MAV.MAV_CMD_NAV_LAND:
+            if self.phase == "item":
+                self._face(self.target, dt)
+                self._track(self.target, self.cruise(), dt)
+                self._emit()
+                if float(np.hypot(*(self._est_p[:2] - self.target[:2]))) < self._p("NAV_ACC_RAD"):
+                    self.phase = "land"
+            else:
+                self._land(dt)
+                if landed:
+                    self.ap.send_item_reached(self.item_seq)
+                    self.finished = True
+                    self.ap.on_mission_finished()
+            return
+        # waypoint-like items
+        yaw_item = it.param4 if cmd == MAV.MAV_CMD_NAV_WAYPOINT else float("nan")
+        yaw_enu = math.pi / 2 - math.radians(yaw_item) if math.isfinite(yaw_item) else float("nan")
+        v_end = 0.0 if self.item_reached else self._next_leg_speed(self.item_seq)
+        self._face(self.target, dt, yaw_enu)
+        self._track(self.target, self.cruise(), dt, v_end=v_end)
+        self._emit()
+        if not self.item_reached:
+            rad = self._p("NAV_ACC_RAD")
+            if cmd == MAV.MAV_CMD_NAV_WAYPOINT and math.isfinite(it.param2) and it.param2 > 0:
+                rad = it.param2
+            dxy = float(np.hypot(*(self._est_p[:2] - self.target[:2])))
+            dz = abs(float(self._est_p[2] - self.target[2]))
+            if dxy < rad and dz < self._p("NAV_MC_ALT_RAD"):
+                self.item_reached = True
+                self.ap.send_item_reached(self.item_seq)
+                hold = (
+                    it.param1
+                    if cmd in (MAV.MAV_CMD_NAV_WAYPOINT, MAV.MAV_CMD_NAV_LOITER_TIME)
+                    else 0.0
+                )
+                if cmd == MAV.MAV_CMD_NAV_LOITER_UNLIM:
+                    self.hold_until = float("inf")
+                else:
+                    self.hold_until = now + (hold if math.isfinite(hold) and hold > 0 else 0.0)
+        if self.item_reached and self.hold_until is not None and now >= self.hold_until:
+            self._advance(now)
+
+    def _item_done(self, now: float) -> None:
+        self.ap.send_item_reached(self.item_seq)
+        self._advance(now)
+
+    def _advance(self, now: float) -> None:
+        self._start_item(self.item_seq + 1, now)
+
+    def restart_mission_at(self, seq: int, now: float) -> None:
+        """MISSION_SET_CURRENT while flying the mission."""
+        self.finished = False
+        self.need_takeoff = bool(self.ap.phys.landed[self.ap.i])
+        self._start_item(seq, now)
+
+    # -- position mode -------------------------------------------------------------------------
+
+    def _manual(self, dt: float, landed: bool) -> None:
+        mc = self.ap.manual
+        x, y, z, r = mc if mc is not None else (0.0, 0.0, 0.5, 0.0)
+        if landed and z <= 0.6:
+            self._ground_idle()
+            return
+        vmax = self._p("MPC_VEL_MANUAL")
+        yaw = self.yaw_sp if math.isfinite(self.yaw_sp) else self._yaw()
+        fwd, right = x * vmax, y * vmax
+        ve = fwd * math.cos(yaw) + right * math.sin(yaw)
+        vn = fwd * math.sin(yaw) - right * math.cos(yaw)
+        dz = (z - 0.5) * 2.0
+        vz = dz * (self._p("MPC_Z_VEL_MAX_UP") if dz > 0 else self._p("MPC_Z_VEL_MAX_DN"))
+        if abs(dz) < 0.1:
+            vz = 0.0
+        self.yaw_sp = wrap(yaw + r * math.radians(self._p("MPC_MAN_Y_MAX")) * dt)
+        if abs(x) < 0.05 and abs(y) < 0.05 and vz == 0.0:
+            self._track(self.target, vmax, dt)
+        else:
+            a = max(self._p("MPC_ACC_HOR_MAX"), 0.1)
+            dv = np.array([ve, vn, vz]) - self.carrot.v
+            dv[:2] = np.clip(dv[:2], -a * dt, a * dt)
+            self.carrot.v = self.carrot.v + dv
+            self.carrot.p = self.carrot.p + self.carrot.v * dt
+            self.carrot.a = dv / dt
+            self.target = self.carrot.p + np.append(
+                self.carrot.v[:2] * np.hypot(*self.carrot.v[:2]) / (2 * a), 0.0
+            )
+        self._emit()
