@@ -184,11 +184,16 @@ def smc_stream(
     """The SMC motion loop as a coroutine: send a :class:`StateEstimate`, get an
     :class:`AttitudeTarget`. Runs until closed; after the reference ends it holds the end."""
     sampler = ReferenceSampler(trajectories)
-    ctrl = SMCController(params, gains or SMCGains.paper(), mass_feedforward)
+    ctrl = SMCController(params, gains or SMCGains.tuned(), mass_feedforward)
     k = 0
+    t_prev: float | None = None
     est = yield None
     while True:
         t = est.t if est.t is not None else sampler.t_start + k / rate_hz
+        # The integral runs on the estimates' own clock: a late tick integrates its true
+        # interval, clamped so one stall cannot wind it up.
+        dt = 1.0 / rate_hz if t_prev is None else min(max(t - t_prev, 1e-3), 0.1)
+        t_prev = t
         ref = sampler.sample(t)
         g = ctrl.gains
         a_ff = feedforward_acceleration(sampler.sample, t, g.preview, g.ff_window)
@@ -200,7 +205,7 @@ def smc_stream(
             a_ff,
             ref.yaw,
             np.asarray(est.tank_l, float),
-            dt=1.0 / rate_hz,
+            dt=dt,
         )
         cmd = out.command
         target = AttitudeTarget(

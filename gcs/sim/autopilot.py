@@ -460,9 +460,12 @@ class Autopilot:
                 return
             d = self.params.definition(name)
             v = decode_value(float(m.param_value), int(m.param_type), d.type)
-            if v is not None:
-                self.params.set(name, v)
-                self._apply_params()
+            if v is None:
+                # PX4 writes nothing and sends no PARAM_VALUE back.
+                self.statustext(MAV.MAV_SEVERITY_ERROR, "[pm] param types mismatch")
+                return
+            self.params.set(name, v)
+            self._apply_params()
             self._param_value(name)
 
     def _apply_params(self) -> None:
@@ -536,11 +539,12 @@ class Autopilot:
                 R.MAV_FRAME_GLOBAL_INT,
             ):
                 alt_amsl = alt + self.origin_alt + self.home_enu[2]
-            target = (
-                alt_amsl - self.origin_alt
-                if math.isfinite(alt_amsl)
-                else self.home_enu[2] + self.params["MIS_TAKEOFF_ALT"]
-            )
+            minimum = self.home_enu[2] + self.params["MIS_TAKEOFF_ALT"]
+            target = alt_amsl - self.origin_alt if math.isfinite(alt_amsl) else minimum
+            if target < minimum:
+                # As PX4's Takeoff::set_takeoff_position: never below MIS_TAKEOFF_ALT.
+                self.statustext(R.MAV_SEVERITY_INFO, "Using minimum takeoff altitude")
+                target = minimum
             prev = self.nav.takeoff_alt
             self.nav.takeoff_alt = float(target)
             if self.request_mode(NavState.AUTO_TAKEOFF, now, force_reentry=True):

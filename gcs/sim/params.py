@@ -148,15 +148,15 @@ def encode_value(value: float, ptype: int) -> float:
 
 
 def decode_value(raw: float, sent_type: int, ptype: int) -> float | None:
-    """A PARAM_SET float field → the parameter's value, None if it cannot be a value.
+    """A PARAM_SET float field → the parameter's value, None if PX4 would refuse it.
 
-    ``sent_type`` is what the GCS declared; ``ptype`` the parameter's own type.
+    ``sent_type`` is what the GCS declared; ``ptype`` the parameter's own type. As PX4
+    (``mavlink_parameters.cpp``): the declared type must be the parameter's own, INT32 or
+    REAL32, or nothing is written ("[pm] param types mismatch").
     """
+    if sent_type != ptype:
+        return None
     if ptype == INT32:
-        if sent_type == REAL32:  # lenient: a GCS that sent the number itself
-            if not math.isfinite(raw):
-                return None
-            return float(round(raw))
         return float(struct.unpack("<i", struct.pack("<f", raw))[0])
     if not math.isfinite(raw):
         return None

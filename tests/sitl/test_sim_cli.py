@@ -115,12 +115,12 @@ def test_child_process_with_control_interface(free_udp_base, gcs_link):
         with sim.control() as ctl:
             status = ctl.call("status")
             assert [v["sys_id"] for v in status["vehicles"]] == [1, 2]
-            ctl.call("fault", spec="link_drop:vehicle=1,duration=1.5")
+            ctl.call("fault", spec="link_drop:vehicle=1,duration=4")
             time.sleep(0.3)  # let datagrams already in flight arrive
             mark = link.mark()
-            time.sleep(1.0)  # inside the 1.5 s outage: nothing may arrive
+            time.sleep(1.0)  # well inside the 4 s outage (margin for a loaded machine)
             assert not link.collect("HEARTBEAT", mark) and not link.collect("ATTITUDE", mark)
-            link.wait("ATTITUDE", since=mark, timeout=3)
+            link.wait("ATTITUDE", since=mark, timeout=6)
             ctl.call("fault", kind="empty_tank", vehicle=1)
             link.wait(
                 "NAMED_VALUE_FLOAT", lambda m: m.name == "TANK_L" and m.value == 0.0, timeout=3

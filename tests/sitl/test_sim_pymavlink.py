@@ -254,7 +254,7 @@ def _stream_position(link, ned, stop, mask=0b0000_1111_1111_1000):
 def test_offboard_needs_a_live_stream_then_loss_fails_safe(flying):
     fleet, link = flying(5.0)
     link.param_set("COM_FAIL_ACT_T", 1.0)
-    link.param_set("COM_OF_LOSS_T", 0.5)
+    link.param_set("COM_OF_LOSS_T", 1.0)  # PX4's default
     # no setpoint yet: refused
     assert link.set_mode(6).result == M.MAV_RESULT_TEMPORARILY_REJECTED
     # a single, stale setpoint: refused
@@ -281,7 +281,8 @@ def test_offboard_needs_a_live_stream_then_loss_fails_safe(flying):
     link.wait_mode(*HOLD, timeout=3)
     link.wait("STATUSTEXT", lambda m: "no offboard signal" in m.text, since=mark)
     link.wait_mode(*RTL, timeout=4)
-    assert time.monotonic() - lost >= 1.0, "Hold for COM_FAIL_ACT_T first"
+    # COM_OF_LOSS_T (1 s) until the loss is declared, then COM_FAIL_ACT_T (1 s) of Hold.
+    assert time.monotonic() - lost >= 1.8, "Hold for COM_FAIL_ACT_T first"
     assert link.latest["HEARTBEAT"].system_status in (M.MAV_STATE_ACTIVE, M.MAV_STATE_CRITICAL)
 
 
@@ -568,3 +569,26 @@ def test_link_sticks_to_the_first_gcs_that_spoke(sim_fleet, gcs_link, free_udp_b
     first.wait("ATTITUDE", since=first.mark(), timeout=2)
     assert not other.collect("PARAM_VALUE", mark) and not other.collect("HEARTBEAT", mark)
     assert fleet.snapshot(0)[0]["peer"][1] == fleet.endpoints[0].target[1]
+
+
+def test_px4_refuses_a_mistyped_param_and_raises_a_low_takeoff(sim_fleet, gcs_link):
+    """Two ways GCS code breaks on a real PX4: wrong PARAM_SET type, relative takeoff alt."""
+    fleet = sim_fleet(1, speedup=2.0)
+    link = gcs_link(fleet.endpoints[0].target[1])
+    link.heartbeat()
+    # An INT32 parameter sent as REAL32: PX4 writes nothing and sends no PARAM_VALUE.
+    mark = link.mark()
+    link.mav.param_set_send(1, 1, b"NAV_DLL_ACT", 2.0, M.MAV_PARAM_TYPE_REAL32)
+    link.wait("STATUSTEXT", lambda m: "param types mismatch" in m.text, since=mark, timeout=3)
+    assert not link.collect("PARAM_VALUE", mark)
+    assert fleet.call(lambda f: f.vehicles[0].params["NAV_DLL_ACT"]) == 0
+    # NAV_TAKEOFF with param7 10 m, meant relative but AMSL (home is 488 m): PX4 climbs to
+    # MIS_TAKEOFF_ALT above home instead of sitting armed on the ground.
+    fleet.wait_ready()
+    assert link.arm().result == 0
+    mark = link.mark()
+    nan = float("nan")
+    ack = link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 10.0)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    link.wait("STATUSTEXT", lambda m: "minimum takeoff altitude" in m.text, since=mark, timeout=3)
+    link.wait_until(lambda: link.rel_alt() > 2.0, 15, "climb to MIS_TAKEOFF_ALT (2.5 m)")

@@ -73,7 +73,8 @@ def test_int_params_are_bytewise_in_the_float_field():
     assert encode_value(2.5, REAL32) == 2.5
     for v in (0, 1, 2, 255, 14540, -1, 2**31 - 1):
         assert decode_value(encode_value(v, INT32), INT32, INT32) == v
-    assert decode_value(3.0, REAL32, INT32) == 3, "lenient: a GCS sending the number itself"
+    assert decode_value(3.0, REAL32, INT32) is None, "PX4: param types mismatch, not written"
+    assert decode_value(encode_value(3, INT32), INT32, REAL32) is None
     assert decode_value(float("nan"), REAL32, REAL32) is None
     store = ParamStore(param_table(VehicleParams(), sys_id=4))
     names = [d.name for d in store]
