@@ -85,6 +85,7 @@ class GcsLink:
         self.n = 0
         self._stop = threading.Event()
         self._hb = threading.Event()
+        self.last_beat = time.monotonic()  # when the last GCS heartbeat went out
         if heartbeat:
             self._hb.set()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -120,6 +121,7 @@ class GcsLink:
                     self.mav.heartbeat_send(
                         mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
                     )
+                    self.last_beat = time.monotonic()
 
     def pause_heartbeat(self) -> None:
         self._hb.clear()

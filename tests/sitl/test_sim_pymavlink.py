@@ -355,9 +355,9 @@ def test_gcs_link_loss_triggers_configured_action(flying):
     link.param_set("COM_FAIL_ACT_T", 1.0)
     mark = link.mark()
     link.pause_heartbeat()
-    silent = time.monotonic()
     link.wait("STATUSTEXT", lambda m: "ground station lost" in m.text, since=mark, timeout=6)
-    assert time.monotonic() - silent >= 1.5, "not before COM_DL_LOSS_T"
+    # Measured from the last heartbeat actually sent (they go out every 0.5 s).
+    assert time.monotonic() - link.last_beat >= 1.9, "not before COM_DL_LOSS_T"
     link.wait_mode(*HOLD, timeout=2)
     link.wait_mode(*RTL, timeout=4)
     link.resume_heartbeat()
