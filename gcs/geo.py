@@ -27,8 +27,8 @@ measured from east counter-clockwise, NED yaw from north clockwise, so
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
-from functools import lru_cache
 from typing import TypeVar
 
 import numpy as np
@@ -51,13 +51,29 @@ __all__ = [
 ]
 
 
-@lru_cache(maxsize=256)
+_PER_THREAD = threading.local()
+
+
 def _transformer(lon0: float, lat0: float) -> pyproj.Transformer:
-    """One transformer per origin (building one costs ~1 ms; pyproj ≥ 3.1 is thread-safe)."""
-    return pyproj.Transformer.from_pipeline(
-        "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
-        f"+step +proj=aeqd +lat_0={lat0!r} +lon_0={lon0!r} +ellps=WGS84"
-    )
+    """One transformer per origin and per thread (building one costs ~1 ms).
+
+    A pyproj Transformer must not be used from two threads at once (calling one shared
+    transformer from MAVSDK's callback threads crashed the process), so each thread keeps its
+    own cache.
+    """
+    cache = getattr(_PER_THREAD, "cache", None)
+    if cache is None:
+        cache = _PER_THREAD.cache = {}
+    key = (lon0, lat0)
+    tr = cache.get(key)
+    if tr is None:
+        if len(cache) >= 256:
+            cache.clear()
+        tr = cache[key] = pyproj.Transformer.from_pipeline(
+            "+proj=pipeline +step +proj=unitconvert +xy_in=deg +xy_out=rad "
+            f"+step +proj=aeqd +lat_0={lat0!r} +lon_0={lon0!r} +ellps=WGS84"
+        )
+    return tr
 
 
 def _out(a: np.ndarray, scalar: bool) -> np.ndarray | float:
