@@ -1,0 +1,133 @@
+"""Normalised per-vehicle telemetry: one :class:`VehicleState`, whatever the backend.
+
+Every backend folds what it hears into a :class:`TelemetryTracker`, which keeps the latest
+:class:`VehicleState` and a bounded history (a ``deque`` of snapshots, default 600 ≈ 1 min at
+10 Hz: snapshots are taken at most every ``history_dt`` s so a 50 Hz stream does not flush it).
+
+Frames: lat/lon degrees, ``alt_rel`` metres above the vehicle's home, ``enu`` metres about the
+*mission origin* (a :class:`gcs.geo.LocalFrame` given by the mission; never the autopilot's own
+local frame, which differs per vehicle, DESIGN §3), velocity ENU m/s, attitude ENU/FLU Euler
+radians (roll, pitch, yaw with yaw from east CCW). Time: ``last_heard`` is ``time.monotonic()``.
+ENU is computed lazily on the reading thread (:meth:`TelemetryTracker.snapshot`,
+:meth:`TelemetryTracker.history_states`), never on a backend's receive thread: pyproj's shared
+transformer crashed (SIGSEGV) when called from MAVSDK's native callback threads.
+Link quality is the fraction of expected heartbeats heard over the last 5 s (1 Hz expected),
+clipped to [0, 1]; it is a coarse health figure, not a packet-loss measurement.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+from gcs.geo import LocalFrame, wrap_pi
+
+NAN = math.nan
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the ground station knows about one vehicle, at ``last_heard``."""
+
+    sys_id: int = 0
+    autopilot: str = "unknown"  # "px4" | "ardupilot" | "unknown"
+    lat: float = NAN
+    lon: float = NAN
+    alt_amsl: float = NAN
+    alt_rel: float = NAN
+    enu: tuple[float, float, float] = (NAN, NAN, NAN)
+    velocity_enu: tuple[float, float, float] = (NAN, NAN, NAN)
+    attitude: tuple[float, float, float] = (NAN, NAN, NAN)  # roll, pitch, yaw (ENU/FLU) rad
+    mode: str = "UNKNOWN"
+    armed: bool = False
+    in_air: bool = False
+    battery_pct: float = NAN
+    battery_v: float = NAN
+    tank_l: float = NAN
+    pump: float = NAN
+    gps_fix: int = 0  # GPS_FIX_TYPE: 3 = 3D
+    satellites: int = 0
+    home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
+    link_quality: float = 0.0
+    last_heard: float = -math.inf  # time.monotonic()
+    heartbeats: int = 0
+
+    def silent_for(self, now: float | None = None) -> float:
+        """Seconds since anything was heard from the vehicle."""
+        return (time.monotonic() if now is None else now) - self.last_heard
+
+
+@dataclass
+class TelemetryTracker:
+    """Thread-safe latest state + bounded history for one vehicle."""
+
+    frame: LocalFrame | None = None
+    history_len: int = 600
+    history_dt: float = 0.1
+    state: VehicleState = field(default_factory=VehicleState)
+
+    def __post_init__(self) -> None:
+        self._lock = threading.Lock()
+        self.history: deque[VehicleState] = deque(maxlen=self.history_len)
+        self._hb_times: deque[float] = deque(maxlen=16)
+        self._last_snap = -math.inf
+        self._enu_key: tuple[float, float] | None = None
+        self._enu_xy = (NAN, NAN)
+
+    def update(self, now: float | None = None, **changes: object) -> VehicleState:
+        """Merge ``changes`` into the state, stamp it heard, and maybe snapshot it."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            s = replace(self.state, last_heard=now, **changes)  # type: ignore[arg-type]
+            self.state = s
+            if now - self._last_snap >= self.history_dt:
+                self.history.append(s)
+                self._last_snap = now
+            return s
+
+    def heartbeat(self, now: float | None = None, **changes: object) -> VehicleState:
+        """A heartbeat: count it and refresh link quality."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self._hb_times.append(now)
+            recent = [t for t in self._hb_times if now - t <= 5.0]
+            q = min(1.0, len(recent) / 5.0)
+            n = self.state.heartbeats + 1
+        return self.update(now, link_quality=q, heartbeats=n, **changes)
+
+    def snapshot(self) -> VehicleState:
+        """The latest state, with ``enu`` computed here (on the caller's thread)."""
+        with self._lock:
+            s = self.state
+        return self._with_enu(s)
+
+    def history_states(self) -> list[VehicleState]:
+        """The bounded history, oldest first, ``enu`` filled in (vectorised)."""
+        with self._lock:
+            hist = list(self.history)
+        if self.frame is None or not hist:
+            return hist
+        lon = [h.lon for h in hist]
+        lat = [h.lat for h in hist]
+        x, y = self.frame.to_enu(lon, lat)
+        return [
+            replace(h, enu=(float(a), float(b), h.alt_rel))
+            for h, a, b in zip(hist, x, y, strict=True)
+        ]
+
+    def _with_enu(self, s: VehicleState) -> VehicleState:
+        if self.frame is None or not math.isfinite(s.lat):
+            return s
+        key = (s.lat, s.lon)
+        if self._enu_key != key:
+            x, y = self.frame.to_enu(s.lon, s.lat)
+            self._enu_key, self._enu_xy = key, (float(x), float(y))
+        return replace(s, enu=(*self._enu_xy, s.alt_rel))
+
+
+def yaw_ned_to_enu_rad(yaw_ned: float) -> float:
+    """NED yaw (from north, clockwise) → ENU yaw (from east, CCW)."""
+    return float(wrap_pi(math.pi / 2 - yaw_ned))
