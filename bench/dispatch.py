@@ -30,7 +30,6 @@ import asyncio
 import json
 import math
 import os
-import socket
 import struct
 import sys
 import time
@@ -41,6 +40,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
 
 from gcs.sim import BootTiming, FleetConfig, SimFleet
+from gcs.sim.ports import ports_free
 from gcs.vehicle.link import PositionSetpoint, VehicleLink
 from gcs.vehicle.mavlink_link import MavlinkLink
 from gcs.vehicle.mavsdk_link import MavsdkHub, MavsdkLink
@@ -51,18 +51,8 @@ GOAL_P99_MS = 5.0
 
 def free_base(n: int) -> int:
     for base in range(41000, 60000, 17):
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
+        if ports_free(base, n):
             return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError("no free ports")
 
 

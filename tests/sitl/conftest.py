@@ -17,7 +17,6 @@ os.environ.setdefault("MAVLINK20", "1")  # the GCS side speaks MAVLink 2, as MAV
 
 import contextlib
 import math
-import socket
 import threading
 import time
 from collections import deque
@@ -30,23 +29,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from gcs.sim import BootTiming, FleetConfig, SimFleet
+from gcs.sim.ports import ports_free
 
 GCS_SYS, GCS_COMP = 245, 190
-
-
-def _ports_free(base: int, n: int) -> bool:
-    socks = []
-    try:
-        for p in range(base, base + n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind(("127.0.0.1", p))
-        return True
-    except OSError:
-        return False
-    finally:
-        for s in socks:
-            s.close()
 
 
 _next_base = [30000 + (int(time.time() * 1000) % 20000) // 100 * 10]
@@ -56,7 +41,7 @@ def find_free_base(n: int) -> int:
     for _ in range(200):
         base = _next_base[0]
         _next_base[0] = 30000 + ((base - 30000 + n + 7) % 30000)
-        if _ports_free(base, n):
+        if ports_free(base, n):
             return base
     raise RuntimeError("no free UDP port range found")
 
