@@ -59,6 +59,7 @@ COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the servic
 REFLY_RESOLUTION = 0.25  # m: the grid the re-fly legs are planned on
 REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the APF's clearance
 REFLY_GAIN = 0.5  # the pump is on along a re-fly leg where this share of the disc is unsprayed
+REFLY_CONTOUR_OFFSET = 0.05  # m: contour legs run this far outside the straight legs' keep-off
 REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for another to pass
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
 FILL_OVERLAP = 0.3  # … and the most of it already sprayed
@@ -151,8 +152,11 @@ def build_route(lanes: LanePlan, run_in: float = 0.0) -> Route:
         tail = _line(b, b + run_in * u)[1:]
         pieces.append(tail)
         tags.append(np.full(len(tail), -1))
-    raw = np.concatenate(pieces)
-    tag = np.concatenate(tags)
+    return resample_route(np.concatenate(pieces), np.concatenate(tags), turns)
+
+
+def resample_route(raw: np.ndarray, tag: np.ndarray, turns: int = 0) -> Route:
+    """A polyline (P, 2) with lane tags (P,) as a Route resampled every ROUTE_DS metres."""
     seg = np.hypot(*np.diff(raw, axis=0).T)
     keep = np.concatenate([[True], seg > 1e-9])
     raw, tag = raw[keep], tag[keep]
@@ -196,6 +200,25 @@ def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
     fwd = ramp + np.minimum.accumulate(lim - ramp)
     bwd = (ramp + np.minimum.accumulate(lim[::-1] - ramp))[::-1]
     return np.sqrt(np.maximum(np.minimum(fwd, bwd), 0.0))
+
+
+def fly_path(
+    pts: np.ndarray, speed: float, a_max: float, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rest-to-rest along a polyline (P, 2) under the plan's speed profile: positions,
+    velocities and accelerations every ``dt`` after the start (the start itself excluded, as
+    it is the previous piece's last sample)."""
+    route = resample_route(np.asarray(pts, float), np.full(len(pts), -1))
+    v = speed_profile(route, speed, a_max)
+    ds = route.s[1] - route.s[0]
+    tau = np.concatenate([[0.0], np.cumsum(2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-9))])
+    times = dt * np.arange(1, max(1, math.ceil(tau[-1] / dt - 1e-9)) + 1)
+    s, sp, a_t = profile_at(times, route, v, tau)
+    a_t = np.where(times >= tau[-1], 0.0, a_t)  # at rest at the end
+    xy, tan, _ = _route_at(route, s)
+    k = np.minimum((s / ds).astype(int), len(route.s) - 1)
+    acc = a_t[:, None] * tan + (sp**2 * route.curvature[k])[:, None] * perp(tan)
+    return xy, sp[:, None] * tan, acc
 
 
 def build_obstacles(field: Field, clearance: float) -> Obstacles:
@@ -951,8 +974,10 @@ def with_refly(
 ) -> tuple[np.ndarray, ...]:
     """The flight with gap re-fly legs appended (``gcs.planning.refly``), and each drone's
     last sample index. The main passes' coverage is predicted at ``REFLY_RESOLUTION``; the
-    legs go to the nearest drones, or all to one drone if that breaks clearance or
-    separation, or are dropped (the main passes unchanged) if that does too."""
+    lane-line legs and the obstacles' contour legs go to the nearest drones, or all to one
+    drone if that breaks clearance or separation, or are dropped (the main passes unchanged)
+    if that does too. Lane-line legs spray where ``REFLY_GAIN`` of the disc is unsprayed;
+    contour legs then spray what is still missed (``refly.greedy_pump``)."""
     k_end = np.full(params.drones, len(t) - 1)
     grid = CoverageGrid.from_region(field.sprayable(), REFLY_RESOLUTION)
     count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)
@@ -968,17 +993,28 @@ def with_refly(
     pts = starts[:, None, :] + lateral[None, :, None] * left  # every drone's line of every lane
     lines = np.unique(np.round(-pts[..., 0] * s + pts[..., 1] * c, 3))
     legs = refly.gap_legs(grid, count, heading, params.spray_radius, allowed, lines=lines)
-    if not legs:
-        return t, pos, vel, acc, flags, k_end
-    # the share of a spray disc the main passes left unsprayed, at any point
-    todo = disc_share(grid, grid.sprayable & (count == 0), params.spray_radius)
 
-    def todo_share(xy: np.ndarray) -> np.ndarray:
+    def share_at(share: np.ndarray, xy: np.ndarray) -> np.ndarray:
         rc = grid.cell_of(xy)
         ny, nx = grid.shape
         inside = (rc[:, 0] >= 0) & (rc[:, 0] < ny) & (rc[:, 1] >= 0) & (rc[:, 1] < nx)
         r, c = np.clip(rc[:, 0], 0, ny - 1), np.clip(rc[:, 1], 0, nx - 1)
-        return np.where(inside, todo[r, c], 0.0)
+        return np.where(inside, share[r, c], 0.0)
+
+    # the share of a spray disc the main passes left unsprayed, at any point
+    todo = disc_share(grid, grid.sprayable & (count == 0), params.spray_radius)
+    # contour legs are judged on the sprayable part of the disc only: next to an obstacle
+    # much of the disc falls on ground nobody sprays, neither missed nor over-sprayed
+    sprayable_share = np.maximum(disc_share(grid, grid.sprayable, params.spray_radius), 1e-9)
+    legs += refly.contour_legs(
+        [o.footprint for o in field.obstacles],
+        keep_off + REFLY_CONTOUR_OFFSET,
+        allowed,
+        lambda xy: share_at(todo / sprayable_share, xy) >= REFLY_GAIN,
+        first_region=max((lg.region for lg in legs), default=0) + 1,
+    )
+    if not legs:
+        return t, pos, vel, acc, flags, k_end
 
     centres, radii = field.circles()
     minx, miny, maxx, maxy = field.bounds
@@ -1001,7 +1037,14 @@ def with_refly(
         try:
             ext = [
                 refly.fly_legs(
-                    ends[i], share[i], transits, params.speed, a_t, params.dt, params.v_max
+                    ends[i],
+                    share[i],
+                    transits,
+                    params.speed,
+                    a_t,
+                    params.dt,
+                    params.v_max,
+                    lambda pts, v: fly_path(pts, v, params.max_accel, params.dt),
                 )
                 for i in range(params.drones)
             ]
@@ -1026,8 +1069,21 @@ def with_refly(
             if m:
                 p2[d : d + m, i], v2[d : d + m, i], a2[d : d + m, i] = e.pos, e.vel, e.acc
                 p2[d + m :, i] = e.pos[-1]
-                f2[d : d + m, i] = e.spray & (todo_share(e.pos) >= REFLY_GAIN)
+                straight = e.spray & ~e.contour
+                f2[d : d + m, i] = straight & (share_at(todo, e.pos) >= REFLY_GAIN)
                 ends_k[i] = d + m - 1
+        if any(e.contour.any() for e in ext):
+            # contour legs spray what the main passes and the straight legs both left
+            count2 = passes_per_cell(
+                grid, list(p2.transpose(1, 0, 2)), list(f2.T), params.spray_radius
+            )
+            covered = count2 >= 1
+            for i, e in enumerate(ext):
+                d = k0 + starts[i]
+                if (e.spray & e.contour).any():
+                    f2[d : d + len(e.pos), i] |= refly.greedy_pump(
+                        grid, covered, e.pos, e.spray & e.contour, params.spray_radius
+                    )
         clear = float(obstacle_clearance(field, p2[k0:]).min()) if field.obstacles else math.inf
         sep = closest_pair(p2)[0] if params.drones > 1 else math.inf
         if clear < clearance - 0.05 or sep < effective_apf(params).separation - 0.05:

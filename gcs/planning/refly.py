@@ -15,6 +15,14 @@ strip's extent of the region, clipped to where the drone's centre may be with th
 (``allowed``: field minus holes and obstacles, grown by buffers) and kept if ≥ ``min_leg`` m.
 The caller switches the pump on along a leg only where enough of the spray disc is unsprayed.
 
+Contour legs. Lane-line legs stop where their line meets an obstacle's clearance, so the
+ring between their ends and the obstacle stays unsprayed; ``contour_legs`` adds one leg per
+obstacle along its footprint grown by the keep-off, clipped to where the pump may be on and
+trimmed to where it is wanted. It is flown with the planner's curvature-limited speed
+profile (``fly_path``), and its pump is decided after the straight legs' by ``greedy_pump``:
+on where the ground its disc adds is more missed than already sprayed (missed and
+over-sprayed area weigh the same in the mission's figures).
+
 Who flies them. Each region goes to the drone whose end of the main passes is nearest; each
 drone flies its regions' legs in greedy nearest-endpoint order, transits included, with the
 pump on along legs only. Transits go straight where the segment keeps ``clearance`` from every
@@ -30,24 +38,93 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import shapely
 from scipy import ndimage
 
-from gcs.coverage.raster import CoverageGrid
+from gcs.coverage.raster import CoverageGrid, runs, stamp_pass
 from gcs.planning.astar import NoPathError, OccupancyGrid, astar
 
 
 @dataclass(frozen=True)
 class Leg:
-    """One straight spray leg (ENU metres)."""
+    """One spray leg (ENU metres): straight from ``start`` to ``end``, or along ``path``."""
 
     start: np.ndarray  # (2,)
     end: np.ndarray  # (2,)
     region: int
+    path: np.ndarray | None = None  # (K, 2) polyline from start to end (a contour leg)
+
+    def reversed(self) -> Leg:
+        """The same leg flown the other way."""
+        path = None if self.path is None else self.path[::-1].copy()
+        return Leg(self.end, self.start, self.region, path)
+
+    @property
+    def length(self) -> float:
+        if self.path is None:
+            return float(np.linalg.norm(self.end - self.start))
+        return float(np.hypot(*np.diff(self.path, axis=0).T).sum())
+
+
+def contour_legs(
+    footprints: Sequence[shapely.Geometry],
+    offset: float,
+    allowed: shapely.Geometry,
+    wanted: Callable[[np.ndarray], np.ndarray],
+    first_region: int,
+    min_leg: float = 1.0,
+    step: float = 0.25,
+) -> list[Leg]:
+    """Legs along each obstacle's contour ``offset`` metres out, where the pump is wanted.
+
+    Straight legs along lane lines end where a lane meets an obstacle's clearance, so they
+    cannot reach the ring between the lanes' ends and the obstacle; a drone circling the
+    obstacle at the clearance sprays exactly that ring. Each contour is clipped to ``allowed``
+    (where the pump may be on), sampled every ``step`` m, and trimmed to the stretch from the
+    first to the last sample where ``wanted`` (True where the pump would be on); a closed
+    contour is opened at its longest unwanted stretch first.
+    """
+    legs: list[Leg] = []
+    region = first_region
+    for fp in footprints:
+        ring = shapely.LineString(fp.buffer(offset, quad_segs=64).exterior.coords)
+        piece = ring.intersection(allowed)
+        parts = [g for g in getattr(piece, "geoms", [piece]) if isinstance(g, shapely.LineString)]
+        if len(parts) > 1:  # the ring's start point may split one stretch in two
+            merged = shapely.line_merge(shapely.MultiLineString(parts))
+            parts = list(getattr(merged, "geoms", [merged]))
+        for part in parts:
+            if part.length < min_leg:
+                continue
+            n = max(2, math.ceil(part.length / step) + 1)
+            xy = np.asarray(shapely.line_interpolate_point(part, np.linspace(0, part.length, n)))
+            xy = np.column_stack([shapely.get_x(xy), shapely.get_y(xy)])
+            want = np.asarray(wanted(xy), bool)
+            if not want.any():
+                continue
+            if part.is_closed and not want.all():
+                # open the loop at its longest unwanted stretch: the leg then runs from the
+                # first wanted sample after it round to the last one before it
+                k = int(np.argmax(want[:-1]))
+                w, ring_xy = np.roll(want[:-1], -k), np.roll(xy[:-1], -k, axis=0)
+                edges = np.diff(np.concatenate([[0], (~w).astype(np.int8), [0]]))
+                on, off = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+                j = int(np.argmax(off - on))
+                order = np.concatenate([np.arange(off[j], len(w)), np.arange(0, on[j])])
+                xy, want = ring_xy[order], w[order]
+            if part.is_closed and want.all():
+                path = xy
+            else:
+                idx = np.flatnonzero(want)
+                path = xy[max(int(idx[0]) - 2, 0) : min(int(idx[-1]) + 2, len(xy) - 1) + 1]
+            if np.hypot(*np.diff(path, axis=0).T).sum() >= min_leg:
+                legs.append(Leg(path[0].copy(), path[-1].copy(), region, path))
+                region += 1
+    return legs
 
 
 def gap_legs(
@@ -106,6 +183,54 @@ def gap_legs(
                     xy = np.asarray(part.coords)
                     legs.append(Leg(xy[0], xy[-1], int(region)))
     return legs
+
+
+def greedy_pump(
+    grid: CoverageGrid,
+    covered: np.ndarray,
+    pos: np.ndarray,
+    may: np.ndarray,
+    radius: float,
+    window: int = 5,
+) -> np.ndarray:
+    """Pump state along one re-fly track: on where it sprays more missed ground than it
+    sprays twice.
+
+    Missed and over-sprayed area weigh the same in the mission's figures. Each sample's
+    gain is the ground its disc adds to the previous sample's (the crescent ahead): +1 per
+    unsprayed sprayable cell, −1 per sprayed one; ground beside an obstacle counts for
+    neither. The gain is summed over ``window`` samples (on a curve the outer side sweeps
+    more than the inner one, and a per-sample rule flickers) and the pump is on (where
+    ``may``) where that sum is positive. ``covered`` (ny, nx) bool is updated in place, so
+    later tracks see what this one sprayed.
+    """
+    on = np.zeros(len(pos), bool)
+    if not may.any():
+        return on
+    res = grid.resolution
+    rr = int(np.ceil(radius / res))
+    dy, dx = np.mgrid[-rr : rr + 1, -rr : rr + 1]
+    keep = (dx * dx + dy * dy) * res * res <= radius * radius
+    dy, dx = dy[keep], dx[keep]
+    ny, nx = grid.shape
+    rc = grid.cell_of(pos)
+    r, c = rc[:, :1] + dy[None], rc[:, 1:] + dx[None]  # (M, D) disc cells of every sample
+    ok = (r >= 0) & (r < ny) & (c >= 0) & (c < nx)
+    r, c = np.clip(r, 0, ny - 1), np.clip(c, 0, nx - 1)
+    ok &= grid.sprayable[r, c]
+    # cells of disc k outside disc k − 1 (the whole disc at a run's first sample)
+    cx = grid.origin[0] + (c + 0.5) * res
+    cy = grid.origin[1] + (r + 0.5) * res
+    prev = np.vstack([pos[:1] + 2 * radius + 1.0, pos[:-1]])
+    ahead = np.hypot(cx - prev[:, :1], cy - prev[:, 1:2]) > radius
+    gain = ((ok & ahead) * np.where(covered[r, c], -1, 1)).sum(axis=1)
+    summed = np.convolve(np.where(may, gain, 0), np.ones(window), mode="same")
+    on = may & (summed > 0)
+    for a, b in runs(on):
+        stamp = np.zeros(grid.shape, np.int16)
+        stamp_pass(grid, pos[a:b], radius, stamp)
+        covered |= (stamp > 0) & grid.sprayable
+    return on
 
 
 def trapezoid(length: float, v_max: float, a: float, dt: float) -> tuple[np.ndarray, ...]:
@@ -185,7 +310,16 @@ class Extension:
     pos: np.ndarray  # (K, 2)
     vel: np.ndarray
     acc: np.ndarray
-    spray: np.ndarray  # (K,) bool
+    spray: np.ndarray  # (K,) bool: on a leg and moving
+    contour: np.ndarray | None = None  # (K,) bool: on a contour leg (default: nowhere)
+
+    def __post_init__(self) -> None:
+        if self.contour is None:
+            self.contour = np.zeros(len(self.pos), bool)
+
+
+# (points (P, 2), speed) → positions, velocities, accelerations every dt after the start
+PathFlyer = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 def fly_legs(
@@ -196,45 +330,45 @@ def fly_legs(
     accel: float,
     dt: float,
     transit_speed: float | None = None,
+    fly_path: PathFlyer | None = None,
 ) -> Extension:
     """One drone from ``start`` over ``legs`` in greedy nearest-endpoint order (legs at
-    ``speed``, transits at ``transit_speed``, default ``speed``)."""
+    ``speed``, transits at ``transit_speed``, default ``speed``). Contour legs are flown by
+    ``fly_path`` (the planner's curvature-limited speed profile)."""
     todo = list(legs)
     here = np.asarray(start, float)
-    pieces: list[tuple[np.ndarray, np.ndarray, bool]] = []
+    pieces: list[tuple[np.ndarray, np.ndarray, bool, np.ndarray | None]] = []
     while todo:
         d = [min(np.linalg.norm(lg.start - here), np.linalg.norm(lg.end - here)) for lg in todo]
         lg = todo.pop(int(np.argmin(d)))
-        a, b = (
-            (lg.start, lg.end)
-            if np.linalg.norm(lg.start - here) <= np.linalg.norm(lg.end - here)
-            else (lg.end, lg.start)
-        )
-        path = transits.path(here, a)
-        pieces += [(p, q, False) for p, q in itertools.pairwise(path)]
-        pieces.append((a, b, True))
-        here = b
-    chunks_p, chunks_v, chunks_a, chunks_s = [], [], [], []
-    for p, q, spray in pieces:
+        if np.linalg.norm(lg.end - here) < np.linalg.norm(lg.start - here):
+            lg = lg.reversed()
+        path = transits.path(here, lg.start)
+        pieces += [(p, q, False, None) for p, q in itertools.pairwise(path)]
+        pieces.append((lg.start, lg.end, True, lg.path))
+        here = lg.end
+    chunks: list[tuple[np.ndarray, ...]] = []
+    for p, q, spray, poly in pieces:
+        if poly is not None:
+            if fly_path is None:
+                raise ValueError("a contour leg needs fly_path")
+            pos, vel, acc = fly_path(poly, speed)
+            v = np.linalg.norm(vel, axis=1)
+            chunks.append((pos, vel, acc, v > 0.2, np.ones(len(pos), bool)))
+            continue
         length = float(np.linalg.norm(q - p))
         if length < 1e-6:
             continue
         u = (q - p) / length
         _, s, v, a = trapezoid(length, speed if spray else (transit_speed or speed), accel, dt)
         s, v, a = s[1:], v[1:], a[1:]  # the first sample is the previous piece's last
-        chunks_p.append(p + s[:, None] * u)
-        chunks_v.append(v[:, None] * u)
-        chunks_a.append(a[:, None] * u)
-        chunks_s.append(np.full(len(s), spray) & (v > 0.2))
-    if not chunks_p:
+        on = np.full(len(s), spray) & (v > 0.2)
+        straight = (p + s[:, None] * u, v[:, None] * u, a[:, None] * u, on)
+        chunks.append((*straight, np.zeros(len(s), bool)))
+    if not chunks:
         e = np.zeros((0, 2))
-        return Extension(e, e, e, np.zeros(0, bool))
-    return Extension(
-        np.concatenate(chunks_p),
-        np.concatenate(chunks_v),
-        np.concatenate(chunks_a),
-        np.concatenate(chunks_s),
-    )
+        return Extension(e, e, e, np.zeros(0, bool), np.zeros(0, bool))
+    return Extension(*(np.concatenate(c) for c in zip(*chunks, strict=True)))
 
 
 def assign(legs: Sequence[Leg], ends: np.ndarray) -> list[list[Leg]]:
@@ -260,7 +394,17 @@ def assign(legs: Sequence[Leg], ends: np.ndarray) -> list[list[Leg]]:
 
 
 def _length(lg: Leg) -> float:
-    return float(np.linalg.norm(lg.end - lg.start))
+    return lg.length
 
 
-__all__ = ["Extension", "Leg", "Transits", "assign", "fly_legs", "gap_legs", "trapezoid"]
+__all__ = [
+    "Extension",
+    "Leg",
+    "Transits",
+    "assign",
+    "contour_legs",
+    "fly_legs",
+    "gap_legs",
+    "greedy_pump",
+    "trapezoid",
+]

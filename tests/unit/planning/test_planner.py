@@ -76,8 +76,15 @@ def test_refly_closes_the_obstacle_shadows_safely(paper) -> None:
     check_invariants(field, plan)
     base = predict_coverage(field, base)
     m, m0 = plan.metrics, base.metrics
-    assert m.predicted_missed_pct < 1.5 < m0.predicted_missed_pct
+    assert m.predicted_missed_pct < 1.0 < m0.predicted_missed_pct
     assert m.predicted_over_sprayed_pct < 2.0
+    # a contour leg sprays the ring round the water tower that no lane-line leg reaches
+    ring = [
+        t.position[t.spray, :2]
+        for t in plan.trajectories()
+        if (np.abs(np.hypot(*(t.position[t.spray, :2] - [60.0, 57.0]).T) - 9.15) < 0.1).sum() > 20
+    ]
+    assert ring
     assert m.spray_phase_time_s > m0.spray_phase_time_s
     # the main passes are the same; legs come after them, for some drones only
     t_main = len(base.drones[0].samples.t)

@@ -103,3 +103,49 @@ def test_placement_delays_a_drone_that_would_cross_another() -> None:
                            np.zeros(5, bool))  # fmt: skip
     hover = refly.Extension(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool))
     assert _place([onto, hover], ends, 1.5, 20) is None
+
+
+def test_a_contour_leg_circles_the_obstacle_at_the_offset() -> None:
+    tree = Point(10, 6).buffer(2.0, quad_segs=32)
+    legs = refly.contour_legs([tree], 1.6, box(0, 0, 30, 20), lambda xy: np.ones(len(xy), bool), 7)
+    (leg,) = legs
+    assert leg.region == 7 and leg.path is not None
+    r = np.hypot(*(leg.path - [10, 6]).T)
+    assert np.allclose(r, 3.6, atol=0.01)
+    assert leg.length == pytest.approx(2 * np.pi * 3.6, rel=0.01)
+    assert np.allclose(leg.path[0], leg.path[-1])  # the whole ring, closed
+
+
+def test_a_contour_leg_is_trimmed_to_where_the_pump_is_wanted_and_clipped() -> None:
+    tree = Point(10, 6).buffer(2.0, quad_segs=32)
+    # wanted on the northern half only: one open leg over that half, opened in the south
+    (leg,) = refly.contour_legs([tree], 1.6, box(0, 0, 30, 20), lambda xy: xy[:, 1] > 6.0, 0)
+    assert leg.length == pytest.approx(np.pi * 3.6, abs=1.5)
+    assert (leg.path[:, 1] > 6.0 - 0.6).all()
+    # a field edge through the ring: the legs stay inside where the pump may be on
+    allowed = box(0, 4.5, 30, 20)
+    legs = refly.contour_legs([tree], 1.6, allowed, lambda xy: np.ones(len(xy), bool), 0)
+    assert legs
+    for lg in legs:
+        assert allowed.buffer(1e-6).contains(shapely.LineString(lg.path))
+    # nothing wanted: no leg
+    assert refly.contour_legs([tree], 1.6, box(0, 0, 30, 20), lambda xy: xy[:, 0] > 99, 0) == []
+
+
+def test_the_re_fly_pump_sprays_missed_ground_and_spares_sprayed_ground() -> None:
+    grid, count = _grid_with_gap(box(0, 3, 10, 6))  # west half of a strip missed
+    covered = count >= 1
+    x = np.arange(0.5, 19.5, 0.25)
+    track = np.column_stack([x, np.full(len(x), 4.5)])
+    on = refly.greedy_pump(grid, covered, track, np.ones(len(x), bool), 1.5)
+    assert on[x < 8.0].all() and not on[x > 11.0].any()
+    # what it sprayed is marked for the tracks after it (all but the gap's edge rows, which
+    # lie at the swath's very edge)
+    assert (grid.sprayable & ~covered).sum() * grid.cell_area < 0.02 * 30.0
+    # the same track again: everything is sprayed now, the pump stays off
+    again = refly.greedy_pump(grid, covered, track, np.ones(len(x), bool), 1.5)
+    assert not again.any()
+    # and never where it may not
+    may = x > 4.0
+    grid, count = _grid_with_gap(box(0, 3, 10, 6))
+    assert not refly.greedy_pump(grid, count >= 1, track, may, 1.5)[~may].any()
