@@ -323,15 +323,16 @@ def step(
     v_cmd = v_cmd * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-12))
 
     pair_brake = _pair_brake(p, cfg, dt) if n > 1 else None
+    obstacle_brake = _obstacle_brake(d, nrm, cfg, dt) if d is not None and d.size else None
 
     def constrain(vel: np.ndarray) -> np.ndarray:
         """The braking envelopes: toward obstacles, then between drones, then obstacles."""
-        if d is not None:
-            vel = _brake(vel, d, nrm, cfg, dt)
+        if obstacle_brake is not None:
+            vel = obstacle_brake(vel)
         if pair_brake is not None:
             braked = pair_brake(vel)
-            if braked is not vel and d is not None:
-                braked = _brake(braked, d, nrm, cfg, dt)
+            if braked is not vel and obstacle_brake is not None:
+                braked = obstacle_brake(braked)
             vel = braked
         return vel
 
@@ -378,18 +379,24 @@ def envelope(gap: np.ndarray, a: float, dt: float) -> np.ndarray:
     return -adt + np.sqrt(adt * adt + 2.0 * a * np.maximum(gap, 0.0))
 
 
-def _brake(v: np.ndarray, d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: float) -> np.ndarray:
-    """Remove any speed toward an obstacle beyond the braking envelope of ``d − d_stop``.
+def _obstacle_brake(d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: float):
+    """The obstacle envelope for surface distances ``d`` (B, N, M) and normals: a function
+    removing any speed toward an obstacle beyond the braking envelope of ``d − d_stop``.
 
     All obstacles at once: corrections add up, which errs on the safe side where two zones
-    overlap.
+    overlap. The envelope is computed once per step; the returned function is applied to
+    each candidate velocity.
     """
     allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
-    toward = -(v[..., None, :] * nrm).sum(axis=-1)
-    excess = np.maximum(toward - allowed, 0.0)
-    if not excess.any():
-        return v
-    return v + (excess[..., None] * nrm).sum(axis=-2)
+
+    def apply(v: np.ndarray) -> np.ndarray:
+        toward = -(v[..., None, :] * nrm).sum(axis=-1)
+        excess = np.maximum(toward - allowed, 0.0)
+        if not excess.any():
+            return v
+        return v + (excess[..., None] * nrm).sum(axis=-2)
+
+    return apply
 
 
 @functools.cache

@@ -274,6 +274,14 @@ class Flight:
     acc: np.ndarray  # (K, N, 2)
 
 
+def _at_grid(values: np.ndarray, s: np.ndarray, ds: float) -> np.ndarray:
+    """``np.interp(s, route.s, values)`` on the route's uniform grid, without the search."""
+    f = np.clip(s / ds, 0.0, len(values) - 1.0)
+    i = np.minimum(f.astype(int), len(values) - 2)
+    w = f - i
+    return values[i] * (1.0 - w) + values[i + 1] * w
+
+
 def _route_at(route: Route, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Position, unit tangent and lane tag of the route at arc lengths ``s``."""
     ds = route.s[1] - route.s[0]
@@ -443,10 +451,10 @@ def fly_windows(
     sub = dt
     rec_s, rec_p, rec_v, rec_a = [], [], [], []
     done_at = np.full(b_count, -1)
+    xy, tan, _ = _route_at(route, s)
     for k_out in range(int(max_seconds / dt)):
         # Explicit Euler on (s, drones): goals at the start of the step, then both
         # advance, so a drone on its slot stays exactly on it.
-        xy, tan, _ = _route_at(route, s)
         k = np.minimum((s / ds).astype(int), last)
         nxt = next_free[k]  # (B, N)
         want = np.where(nxt > k[:, None], np.minimum(nxt + runout, last), k[:, None])
@@ -462,16 +470,17 @@ def fly_windows(
         g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
         # The profile one route sample ahead: at a standing start (v = 0 at s = 0) the
         # reference could otherwise never move.
-        profile = np.maximum(np.interp(s, route.s, v), np.interp(s + ds, route.s, v))
+        profile = np.maximum(_at_grid(v, s, ds), _at_grid(v, s + ds, ds))
         sdot = np.minimum(np.maximum(profile * g, sdot - a_t * sub), sdot + a_t * sub)
         sdot = np.minimum(sdot, profile)
         s = np.minimum(s + sdot * sub, s_end_route)
-        xy, tan, _ = _route_at(route, s)
+        xy, tan, _ = _route_at(route, s)  # also the next step's start
         slot = xy[:, None, :] + slot_off[None]
         slot_vel = (sdot[:, None] * tan)[:, None, :]
-        on_slot = (np.linalg.norm(state.p - slot, axis=-1) < CONVERGED_POS).all(axis=1)
-        vel_ok = (np.linalg.norm(state.v - slot_vel, axis=-1) < CONVERGED_VEL).all(axis=1)
-        back = np.abs(sdot - np.interp(s, route.s, v)) < 1e-3
+        err_p, err_v = state.p - slot, state.v - slot_vel
+        on_slot = ((err_p * err_p).sum(axis=-1) < CONVERGED_POS**2).all(axis=1)
+        vel_ok = ((err_v * err_v).sum(axis=-1) < CONVERGED_VEL**2).all(axis=1)
+        back = np.abs(sdot - _at_grid(v, s, ds)) < 1e-3
         finished = (done_at < 0) & (s >= s_stop - 1e-9) & on_slot & vel_ok & back
         p_rec, v_rec = state.p.copy(), state.v.copy()
         p_rec[finished], v_rec[finished] = (
@@ -904,9 +913,14 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     drones = []
     z = np.full(len(t), h)
     zeros = np.zeros(len(t))
+    # one projection call for every sample of every drone (each call has a fixed cost)
+    lon_all, lat_all = (
+        np.reshape(a, pos.shape[:2])
+        for a in frame.to_lonlat(pos[..., 0].ravel(), pos[..., 1].ravel())
+    )
     for i in range(params.drones):
         k = slice(0, int(k_end[i]) + 1)  # a drone's samples end when its own share does
-        lon, lat = frame.to_lonlat(pos[k, i, 0], pos[k, i, 1])
+        lon, lat = lon_all[k, i], lat_all[k, i]
         drones.append(
             DronePlan(
                 index=i,
