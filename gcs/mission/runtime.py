@@ -38,7 +38,15 @@ off, transit and the descent stay position setpoints. Run it at ≥ 40 Hz of mis
 Pump. At each tick the planned spray flag of a spraying vehicle is compared with the pump state
 last commanded; a change fires one ``set_pump`` (a task, so the stream never waits for an ack):
 commands land on the plan's segment boundaries to within one tick. Every command is logged in
-``VehicleRun.pump_events`` as (τ, on, accepted).
+``VehicleRun.pump_events`` as (τ, on, accepted). The pump guard then holds the *reported* pump
+to the mission: running anywhere but on a spray segment of a vehicle flying its plan (after a
+failsafe, a lost command, a link that comes back) is an event and gets a pump-off every
+``pump_retry_s`` until the report agrees, even to a lost vehicle; not running where it must
+is an event and the on is repeated. Every way spraying ends (RTL, abort, pause, a failsafe)
+commands the pump off unless the vehicle already reports it off. PX4 has no pump failsafe of
+its own: while a link is down, nothing on the ground can stop a pump, and the vehicle's
+offboard-loss failsafe flies home with it running until the link is back or it disarms
+(disarmed outputs are off).
 
 Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (stream from the
 frozen clock, re-enter offboard), :meth:`abort` (pump off, all RTL, phase ``aborted``),
@@ -49,9 +57,13 @@ swapped — flies its share again from the breakpoint: preflight, take-off, tran
 
 Faults. A vehicle silent for ``lost_after_s`` (3 s) is marked lost: it is no longer streamed
 (its offboard-loss failsafe brings it home) or commanded, the others carry on; it stays lost
-when it is heard again, until :meth:`resume_vehicle`. (Lost detection runs in the stream loop,
-i.e. from transit on; during take-off a silent vehicle fails its altitude wait instead.) At
-the end a still-lost vehicle is ``failed`` ("lost"). While spraying, battery below
+when it is heard again, until :meth:`resume_vehicle`. A vehicle whose autopilot leaves offboard
+by itself after it was in it (a geofence, offboard-loss or battery failsafe, or a pilot taking
+over) is no longer streamed — a ground station that re-entered offboard would fight the
+failsafe — its pump is switched off, a breakpoint recorded if it was spraying, and it is
+``returning``; :meth:`rtl_vehicle` commands a return if it only holds. (Lost detection runs
+in the stream loop, i.e. from transit on; during take-off a silent vehicle fails its altitude
+wait instead.) At the end a still-lost vehicle is ``failed`` ("lost"). While spraying, battery below
 ``breakpoint_battery_pct`` or tank below ``breakpoint_tank_l`` sends that vehicle home and
 records a :class:`Breakpoint` (τᵢ, ENU position, reason). With ``hold_for_refill`` the mission
 does not end while a landed vehicle has an open breakpoint (an operator resumes it or calls
@@ -120,6 +132,8 @@ class MissionConfig:
     breakpoint_tank_l: float = 0.02
     hold_for_refill: bool = False
     resume_margin_m: float = 0.5
+    pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
+    pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
     failsafe: FailsafeChoice = field(default_factory=FailsafeChoice)
 
 
@@ -201,6 +215,10 @@ class MissionRuntime:
         self._tasks: set[asyncio.Task] = set()
         self._stream_since = [math.inf] * self.n
         self._offboard_asked = [-math.inf] * self.n
+        self._offboard_seen = [False] * self.n  # in offboard since its stream (re)started
+        self._pump_sent = [-math.inf] * self.n  # time.monotonic() of the last pump command
+        self._pump_stray = [False] * self.n  # reported spraying where it must not
+        self._pump_idle = [False] * self.n  # reported not spraying where it must
         self._transit_from: list[np.ndarray] = [np.zeros(3)] * self.n
         t0 = self.sampler.t_start
         self.start_tau = np.array(
@@ -403,6 +421,7 @@ class MissionRuntime:
     def _start_stream(self, i: int, now: float) -> None:
         self.runs[i].streaming = True
         self._stream_since[i] = now
+        self._offboard_seen[i] = False
 
     async def _stream(self) -> None:
         loop = asyncio.get_running_loop()
@@ -438,8 +457,15 @@ class MissionRuntime:
             settled = r.done and not s.armed
             if watched and not settled and s.silent_for(mono) > c.lost_after_s:
                 self._mark_lost(i, s.silent_for(mono))
+            if s.silent_for(mono) < c.lost_after_s:
+                self._guard_pump(i, s, mono)
             if r.lost:
                 continue
+            if r.streaming and not self.paused and s.heartbeats:
+                if s.mode == Mode.OFFBOARD:
+                    self._offboard_seen[i] = True
+                elif self._offboard_seen[i] and s.mode != Mode.UNKNOWN:
+                    self._taken_over(i, s)
             if r.phase in (Phase.RETURNING, Phase.ABORTED) and not s.armed and s.heartbeats:
                 if r.phase == Phase.RETURNING:
                     self._move(i, Phase.LANDED, "disarmed after return")
@@ -458,6 +484,57 @@ class MissionRuntime:
             self._advance_cohort(cohort, states, now)
         self._send_all(states, now)
         self._maybe_finish(states)
+
+    def _guard_pump(self, i: int, s: Any, mono: float) -> None:
+        """Hold the vehicle's reported pump to what the mission wants.
+
+        The pump may run only while the vehicle sprays its plan (phase ``spraying``, not
+        paused, not lost) with the pump commanded on. A pump reported running anywhere else
+        (a failsafe took the vehicle off its trajectory, a command was lost, a vehicle heard
+        again after a link loss) is an event and is commanded off every ``pump_retry_s``
+        until the report agrees, even for a lost vehicle: switching a pump off is the one
+        command a lost vehicle still gets. A pump reported idle while commanded on is an
+        event and the command is repeated. Vehicles that do not report their pump (NaN) are
+        left to the commands alone.
+        """
+        if not math.isfinite(s.pump) or mono - self._pump_sent[i] < self.cfg.pump_grace_s:
+            return
+        r = self.runs[i]
+        want = r.pump_on and r.phase == Phase.SPRAYING and not r.lost and not self.paused
+        running = s.pump > 0.0
+        if running and not want:
+            if not self._pump_stray[i]:
+                self._pump_stray[i] = True
+                where = f"{r.phase}{', lost' if r.lost else ''}{', paused' if self.paused else ''}"
+                self._event(i, f"spraying outside a spray segment ({where}): pump off")
+            if mono - self._pump_sent[i] >= self.cfg.pump_retry_s:
+                self._pump(i, False)
+        elif not running and self._pump_stray[i]:
+            self._pump_stray[i] = False
+            self._event(i, "pump off confirmed")
+        if want and not running:
+            if not self._pump_idle[i]:
+                self._pump_idle[i] = True
+                self._event(i, "pump not running though commanded on: command repeated")
+            if mono - self._pump_sent[i] >= self.cfg.pump_retry_s:
+                self._pump(i, True)
+        elif running and self._pump_idle[i]:
+            self._pump_idle[i] = False
+
+    def _taken_over(self, i: int, s: Any) -> None:
+        """The autopilot left offboard by itself (its failsafe: geofence, offboard or
+        battery; or a pilot): stop streaming it — fighting its failsafe would be worse —
+        switch the pump off, record the breakpoint, and let it come home."""
+        r = self.runs[i]
+        why = f"autopilot switched to {s.mode} (failsafe or pilot)"
+        self._event(i, f"{why}: pump off, no longer streamed")
+        if r.phase == Phase.SPRAYING:
+            self._breakpoint(i, s.enu, f"autopilot {s.mode}")
+        r.streaming = False
+        self._pump(i, False)  # also when already off: a failsafe is no time to trust a report
+        self._smc.pop(i, None)
+        self._smc_t.pop(i, None)
+        self._move(i, Phase.RETURNING, why)
 
     def _mark_lost(self, i: int, silent: float) -> None:
         r = self.runs[i]
@@ -645,6 +722,7 @@ class MissionRuntime:
     def _pump(self, i: int, on: bool) -> None:
         r = self.runs[i]
         r.pump_on = on
+        self._pump_sent[i] = time.monotonic()
         tau = self.tau_of(i)
 
         async def go() -> bool:
@@ -657,8 +735,9 @@ class MissionRuntime:
     def _return(self, i: int, reason: str, phase: Phase) -> None:
         r = self.runs[i]
         r.streaming = False
-        if r.pump_on:
-            self._pump(i, False)
+        reported = self.links[i].state().pump
+        if r.pump_on or not (math.isfinite(reported) and reported <= 0.0):
+            self._pump(i, False)  # also when on or unknown: the last command may be lost
         self._move(i, phase, reason)
         self._smc.pop(i, None)
         self._smc_t.pop(i, None)
@@ -699,8 +778,7 @@ class MissionRuntime:
         self._paused_streaming = self._live()
         for i in self._paused_streaming:
             self.runs[i].streaming = False
-            if self.runs[i].pump_on:
-                self._pump(i, False)
+            self._pump(i, False)
             self._spawn(self.links[i].hold(), i, "hold")
         self._event(None, f"paused at τ = {self.tau:.2f} s")
 
@@ -745,6 +823,12 @@ class MissionRuntime:
     def rtl_vehicle(self, i: int, reason: str = "operator RTL") -> None:
         """Send one vehicle home; its breakpoint (τᵢ, position) is recorded."""
         r = self.runs[i]
+        if r.phase == Phase.RETURNING and not r.streaming and not r.lost:
+            # its autopilot took over (it may be holding): bring it home now
+            self._event(i, f"{reason}: return commanded")
+            self._pump(i, False)
+            self._spawn(self.links[i].rtl(), i, "rtl")
+            return
         if r.phase not in (Phase.TAKEOFF, Phase.TRANSIT, Phase.SPRAYING):
             return
         self._breakpoint(i, self.links[i].state().enu, reason)

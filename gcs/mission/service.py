@@ -48,6 +48,8 @@ from gcs.vehicle.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
 
+# runtime events an operator must see as faults (the rest are information)
+FAULT_WORDS = ("lost", "failed", "outside a spray segment", "autopilot switched", "not running")
 PUMP_REPORT_S = 1.5  # mission s: the reported pump state may lag a command this long
 
 
@@ -444,7 +446,7 @@ class MissionService:
             events.append(NewEvent(am.id, "transition", text, vehicle=tr.vehicle, utc=tr.utc))
         am.transitions_seen = len(rt.transitions)
         for _mono, vehicle, text in rt.events[am.events_seen :]:
-            kind = "fault" if "lost" in text or "failed" in text else "info"
+            kind = "fault" if any(w in text for w in FAULT_WORDS) else "info"
             events.append(NewEvent(am.id, kind, text, vehicle=vehicle))
         am.events_seen = len(rt.events)
         if events:

@@ -330,3 +330,60 @@ def test_empty_tank_breakpoint_resumed_after_refill(sim_fleet) -> None:
     segs_after = [seg for seg in plan.drones[1].spray_segments if seg[1] > bp.mission_time]
     assert len(ons) == len(segs_after)
     check_flown(rec, plan, [0, 1])
+
+
+def test_every_failsafe_leaves_the_pump_off(sim_fleet) -> None:
+    """Mid-lane, vehicle 1 breaches its geofence (its autopilot holds, pump still running, as
+    PX4's would) and vehicle 2's link drops (its offboard-loss failsafe returns it, pump
+    running, until the link is back). The runtime switches both pumps off and sees it
+    confirmed while they are still in the air; the operator brings vehicle 1 home."""
+    fleet = sim_fleet(3, speedup=SPEEDUP)
+    plan = small_plan(fleet, 3)
+    out: dict[str, Any] = {}
+
+    def pump(i: int) -> float:
+        return float(fleet.snapshot(i)[0]["pump"])
+
+    def airborne(i: int) -> bool:
+        snap = fleet.snapshot(i)[0]
+        return bool(snap["armed"]) and links_alt(i) > 1.0
+
+    def links_alt(i: int) -> float:
+        return float(out["links"][i].state().alt_rel)
+
+    async def body(links: list[VehicleLink]) -> None:
+        out["links"] = links
+        rt = MissionRuntime(plan, links, config())
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: pump(1) > 0 and pump(2) > 0, 60, "vehicles 1 and 2 spraying")
+        fleet.inject(f"link_drop:vehicle=2,duration={6 * SPEEDUP}")  # 6 s wall
+        await wait_for(lambda: rt.runs[2].lost, 5, "vehicle 2 lost")
+        out["2 pump while lost"] = pump(2)
+        fleet.call(lambda f: f.vehicles[1].params.set("GF_MAX_HOR_DIST", 1.0))
+        await wait_for(lambda: rt.runs[1].phase == Phase.RETURNING, 5, "vehicle 1 taken over")
+        await wait_for(lambda: pump(1) == 0.0, 5, "vehicle 1 pump off")
+        out["1 airborne at pump off"] = airborne(1)
+        await wait_for(lambda: pump(2) == 0.0, 10, "vehicle 2 pump off once heard again")
+        out["2 airborne at pump off"] = airborne(2)
+        fleet.call(lambda f: f.vehicles[1].params.set("GF_MAX_HOR_DIST", 0.0))
+        breached = lambda: fleet.call(lambda f: f.vehicles[1].fence_breached)  # noqa: E731
+        await wait_for(lambda: not breached(), 5, "vehicle 1 back inside its fence")
+        rt.rtl_vehicle(1)  # the operator brings the holding vehicle home
+        await wait_for(lambda: not fleet.snapshot(2)[0]["armed"], 60, "vehicle 2 landed")
+        out["summary"] = await asyncio.wait_for(task, 120)
+        out["events"] = list(rt.events)
+
+    asyncio.run(with_links(fleet, body))
+    s = out["summary"]
+    assert out["1 airborne at pump off"] and out["2 airborne at pump off"]
+    assert out["2 pump while lost"] > 0  # PX4 keeps a pump running through its failsafe
+    # vehicle 2 stayed lost (no operator resume): it landed on its own failsafe
+    assert s["phases"] == ["landed", "landed", "failed"], s["phases"]
+    texts = {(v, t) for _, v, t in out["events"]}
+    assert any(v == 1 and "autopilot switched to HOLD" in t for v, t in texts)
+    assert any(v == 2 and "spraying outside a spray segment" in t for v, t in texts)
+    assert any(v == 2 and t == "pump off confirmed" for v, t in texts)
+    assert [b["reason"] for b in s["breakpoints"] if b["vehicle"] == 1] == ["autopilot HOLD"]
+    assert all(snap["pump"] == 0.0 and not snap["armed"] for snap in fleet.snapshot())
+    # vehicle 0 flew its whole plan with the pump switched as planned
+    assert len(s["pump_events"][0]) == 2 * len(plan.drones[0].spray_segments)

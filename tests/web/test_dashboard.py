@@ -172,6 +172,8 @@ def test_operator_flies_and_aborts_a_mission(
     expect(page.locator("#confirm-title")).to_contain_text(vid)
     page.click("#confirm-ok")
     expect(last).to_have_attribute("data-phase", "returning")
+    # still enabled: a vehicle its autopilot took over is "returning" but may only hold
+    expect(last.locator("button.vc-rtl")).to_be_enabled()
 
     # abort: cancelled first (nothing happens), then confirmed
     page.click("#btn-abort")

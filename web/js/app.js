@@ -17,7 +17,8 @@ import { SocketState, TelemetrySocket } from "./socket.js";
 
 const IN_FLIGHT = new Set(["preflight", "running", "paused"]);
 const ENDED = new Set(["completed", "aborted", "failed", "interrupted"]);
-const HOME_PHASES = new Set(["returning", "landed", "aborted", "failed", "planned"]);
+// RTL stays available while returning: a vehicle its autopilot took over may only be holding
+const NO_RTL_PHASES = new Set(["landed", "aborted", "failed", "planned"]);
 
 const $ = (sel) => document.querySelector(sel);
 
@@ -112,7 +113,7 @@ function renderVehicles() {
     lostOf: (id) => !!missionVehicle(id)?.lost,
     canRtl: (id) => {
       const v = missionVehicle(id);
-      return inFlight() && !!v && !HOME_PHASES.has(v.phase);
+      return inFlight() && !!v && !NO_RTL_PHASES.has(v.phase);
     },
     online: socket.state === SocketState.CONNECTED,
   });

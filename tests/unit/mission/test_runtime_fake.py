@@ -40,6 +40,7 @@ class FakeLink(VehicleLink):
         self.calls: list[str] = []
         self.setpoints = 0
         self.silent = False
+        self.pump_stuck = False  # the pump ignores commands (a lost command, a stuck valve)
         self.attitudes: list[tuple[tuple[float, ...], float]] = []
         lon, lat = LocalFrame(*ORIGIN).to_lonlat(east, 0.0)
         self.tracker.update(
@@ -51,6 +52,7 @@ class FakeLink(VehicleLink):
             home=(float(lat), float(lon), 488.0),
             battery_pct=95.0,
             tank_l=10.0,
+            pump=0.0,
             mode="HOLD",
         )
 
@@ -105,6 +107,8 @@ class FakeLink(VehicleLink):
 
     async def set_pump(self, fraction: float) -> bool:
         self.calls.append(f"pump {fraction:g}")
+        if not self.pump_stuck:
+            self._up(pump=fraction)
         return True
 
     async def upload_mission(self, items: Sequence[MissionItem], mission_type: int = 0) -> bool:
@@ -278,3 +282,81 @@ def test_smc_mode_streams_attitude_and_thrust_while_spraying() -> None:
     hover = cfg.vehicle.full_mass * 9.81 / cfg.vehicle.max_thrust
     assert thrust.min() > 0.0 and thrust.max() <= 1.0
     assert abs(float(np.median(thrust)) - hover) < 0.5 * hover
+
+
+def _events(rt: MissionRuntime, vehicle: int, text: str) -> list[str]:
+    return [e for _, v, e in rt.events if v == vehicle and text in e]
+
+
+def test_autopilot_failsafe_ends_spraying_pump_off_no_fight() -> None:
+    """A geofence, offboard-loss or battery failsafe (or a pilot) takes vehicle 1 out of
+    offboard mid-lane: the runtime switches its pump off, records the breakpoint, stops
+    streaming it and never asks for offboard again; the other vehicle finishes."""
+    plan = _two_drone_plan()
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(time_scale=3.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
+    rt = MissionRuntime(plan, links, cfg)
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: links[1].state().pump > 0, 20, "vehicle 1 spraying")
+        links[1].tracker.update(mode="RTL")  # the autopilot's own failsafe, still armed
+        await wait_for(lambda: rt.runs[1].phase == Phase.RETURNING, 2, "taken over")
+        await wait_for(lambda: links[1].state().pump == 0.0, 2, "pump off")
+        calls, sps = list(links[1].calls), links[1].setpoints
+        ticks = rt.stats.ticks
+        await wait_for(lambda: rt.stats.ticks > ticks + 50, 5, "ticks")
+        assert links[1].setpoints == sps  # not streamed any more
+        assert "OFFBOARD" not in links[1].calls[len(calls) :]  # its failsafe is not fought
+        links[1]._up(armed=False, alt_rel=0.0)  # it has landed itself
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"]
+    assert _events(rt, 1, "autopilot switched to RTL")
+    (bp,) = [b for b in rt.breakpoints if b.vehicle == 1]
+    assert bp.reason == "autopilot RTL" and bp.mission_time > 0
+    assert 1 in out["open_breakpoints"]  # the rest of its share can be resumed
+    assert rt.runs[1].pump_events[-1][1] is False
+
+
+def test_a_stray_pump_is_switched_off_until_confirmed_and_an_idle_one_retried() -> None:
+    plan = _two_drone_plan()
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(
+        time_scale=2.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50, pump_grace_s=0.3,
+        pump_retry_s=0.3,
+    )  # fmt: skip
+    rt = MissionRuntime(plan, links, cfg)
+
+    def offs() -> int:
+        return links[1].calls.count("pump 0")
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        # a pump that does not start: an event, and the command is repeated
+        links[0].pump_stuck = True
+        await wait_for(lambda: rt.runs[0].pump_on, 20, "vehicle 0 commanded on")
+        await wait_for(lambda: _events(rt, 0, "pump not running"), 2, "idle pump noticed")
+        ons = links[0].calls.count("pump 1")
+        await wait_for(lambda: links[0].calls.count("pump 1") >= ons + 2, 3, "on repeated")
+        links[0].pump_stuck = False
+        # vehicle 1's pump sticks on as it is sent home: off is repeated until it is off
+        await wait_for(lambda: links[1].state().pump > 0, 20, "vehicle 1 spraying")
+        links[1].pump_stuck = True
+        rt.rtl_vehicle(1)
+        await wait_for(lambda: _events(rt, 1, "spraying outside a spray segment"), 2, "noticed")
+        n = offs()
+        await wait_for(lambda: offs() >= n + 2, 3, "pump off repeated")
+        links[1].pump_stuck = False
+        await wait_for(lambda: _events(rt, 1, "pump off confirmed"), 2, "confirmed")
+        n = offs()
+        ticks = rt.stats.ticks
+        await wait_for(lambda: rt.stats.ticks > ticks + 50, 5, "ticks")
+        assert offs() == n  # confirmed: no more commands
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"]
+    assert len(_events(rt, 1, "spraying outside a spray segment")) == 1  # once per episode
+    assert links[0].state().pump == 0.0 and links[1].state().pump == 0.0
