@@ -259,10 +259,45 @@ def rows_scaling(r: dict) -> list[Row]:
     return out
 
 
+def rows_dose(r: dict) -> list[Row]:
+    by = {x["row"]: x for x in r["rows"]}
+    out = []
+    for flown, base in (
+        ("closed loop SMC, speed-scaled", "closed loop SMC, constant pump"),
+        ("with re-fly legs, flown exactly, speed-scaled", "plan flown exactly, speed-scaled"),
+    ):
+        a, b = by[flown], by[base]
+        out.append(
+            (
+                f"dose within ±10 % of {r['rate_l_ha']:g} l/ha, {flown} (paper field)",
+                f"{a['within_10pct']:.1f} % (under {a['under_pct']:.1f}, over "
+                f"{a['over_dosed_pct']:.1f}; missed {a['missed_pct']:.2f} %)",
+                f"{base}: {b['within_10pct']:.1f} % (under {b['under_pct']:.1f}, over "
+                f"{b['over_dosed_pct']:.1f}; missed {b['missed_pct']:.2f} %)",
+                "—",
+                "—",
+                "—",
+            )
+        )
+    for x in r.get("sorties", []):
+        out.append(
+            (
+                f"operation time with refill stops, {x['row']} (paper field)",
+                f"{x['operation_time_s']:.0f} s ({x['refill_stops']} refill stops)",
+                f"no tank limit: {x['without_refills_s']:.0f} s",
+                "239 s",
+                "—",
+                "—",
+            )
+        )
+    return out
+
+
 BUILDERS: dict[str, tuple[str, Callable[[dict], list[Row]]]] = {
     "plan.py": ("planning time", rows_plan),
     "tracking.py": ("tracking", rows_tracking),
     "coverage.py": ("coverage", rows_coverage),
+    "dose.py": ("dose", rows_dose),
     "dispatch.py": ("setpoint jitter", rows_dispatch),
     "ingest.py": ("telemetry ingest", rows_ingest),
     "scaling.py": ("plan-time growth", rows_scaling),

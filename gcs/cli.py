@@ -26,6 +26,7 @@ def _params(args: argparse.Namespace) -> PlanParams:
         "apf_preset": args.apf,
         "fill_gaps": args.fill_gaps or None,
         "refly_gaps": getattr(args, "refly", False) or None,
+        "application_rate_l_ha": getattr(args, "rate", None),
     }
     return PlanParams(**{k: v for k, v in fields.items() if v is not None})
 
@@ -106,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spray-radius", type=float, help="spray radius at spray height [m]")
     p.add_argument("--height", type=float, help="spray height above home [m]")
     p.add_argument("--speed", type=float, help="spray speed [m/s]")
+    p.add_argument(
+        "--rate", type=float, help="target application rate [l/ha]: pump scaled with speed"
+    )
     p.add_argument("--heading", type=float, help="lane direction [deg from east, CCW]")
     p.add_argument("--headland", type=float, help="lane inset from the boundary [m]")
     p.add_argument("--apf", choices=["default", "paper"], help="APF gain preset")
@@ -117,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--refly",
         action="store_true",
-        help="after the main passes, fly straight legs over the gaps they leave",
+        help="after the main passes, re-fly the gaps they leave (lane-line and contour legs)",
     )
     p.add_argument("--out", default="plan.json", help="plan JSON to write")
     p.add_argument("--svg", help="picture to write (.svg or .png)")

@@ -49,7 +49,13 @@ from gcs.api.schemas import (
     jsonable,
 )
 from gcs.config import Settings
-from gcs.coverage.export import coverage_geojson, coverage_png, coverage_png_bounds
+from gcs.coverage.export import (
+    DOSE_CLASSES,
+    coverage_geojson,
+    coverage_png,
+    coverage_png_bounds,
+    dose_png,
+)
 from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission.export import qgc_plan, qgc_wpl
@@ -668,6 +674,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         bounds = coverage_png_bounds(cov, _frame(request, rec))["bounds"]
         return Response(coverage_png(cov), media_type="image/png",
                         headers={"X-Bounds": ",".join(f"{b:.8f}" for b in bounds)})  # fmt: skip
+
+    @r.get("/missions/{mission_id}/dose.png", dependencies=[require("read")],
+           tags=["coverage"], response_class=Response)  # fmt: skip
+    def mission_dose_png(request: Request, mission_id: str) -> Response:
+        """The as-applied dose against the plan's target rate (or the median dose without
+        one), classes in ``X-Dose-Classes``; lon/lat bounds in ``X-Bounds`` (W,S,E,N)."""
+        cov, rec = _coverage(request, mission_id)
+        if cov is None:
+            raise HTTPException(404, f"mission {mission_id!r} has no coverage yet")
+        bounds = coverage_png_bounds(cov, _frame(request, rec))["bounds"]
+        return Response(dose_png(cov), media_type="image/png",
+                        headers={"X-Bounds": ",".join(f"{b:.8f}" for b in bounds),
+                                 "X-Dose-Classes": ";".join(DOSE_CLASSES)})  # fmt: skip
 
     @r.get("/missions/{mission_id}/report", dependencies=[require("read")], tags=["coverage"])
     def mission_report(request: Request, mission_id: str) -> dict[str, Any]:

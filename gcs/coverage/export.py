@@ -58,9 +58,11 @@ from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 
 __all__ = [
+    "DOSE_CLASSES",
     "coverage_geojson",
     "coverage_png",
     "coverage_png_bounds",
+    "dose_png",
     "layer_cells",
     "layer_masks",
 ]
@@ -223,6 +225,54 @@ def coverage_png(cov: LiveCoverage, *, max_size: int = 4096) -> bytes:
         )
     lut = np.array([_MISSED, _ONCE, *_OVER], dtype=np.uint8)
     rgba = lut[level]
+    rgba[~drawn] = 0
+    img = Image.fromarray(np.ascontiguousarray(rgba[::-1]))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=False)
+    return buf.getvalue()
+
+
+# dose classes against the target (share of the target rate)
+_DOSE_LUT = np.array(
+    [
+        (220, 30, 30, 200),
+        (250, 200, 40, 200),
+        (200, 230, 90, 170),
+        (40, 170, 60, 160),
+        (60, 140, 230, 190),
+        (90, 40, 200, 220),
+    ],
+    dtype=np.uint8,
+)
+DOSE_CLASSES = ("none", "<50%", "50-90%", "90-110%", "110-150%", ">150%")
+
+
+def dose_png(cov: LiveCoverage, target_l_ha: float | None = None, *, max_size: int = 4096) -> bytes:
+    """The applied dose as a north-up RGBA PNG in the classes of ``DOSE_CLASSES`` against
+    ``target_l_ha`` (default: the map's target, else the median dose of the sprayed cells);
+    blocks of k × k cells (beyond ``max_size``) show their mean. Same pixels as
+    :func:`coverage_png` (``coverage_png_bounds`` places both)."""
+    k = _png_factor(cov, max_size)
+    spr = cov.grid.sprayable
+    d = np.where(spr, cov.dose_l_ha, 0.0)
+    if target_l_ha is None:
+        f = cov.dose_figures()
+        target_l_ha = f.target_l_ha if f is not None else None
+    if target_l_ha is None:
+        on = d[spr & (d > 0)]
+        target_l_ha = float(np.median(on)) if on.size else 1.0
+    drawn = spr
+    if k > 1:
+        n_spr = _blocks(spr, k)
+        drawn = 2 * n_spr >= k * k
+        ny, nx = d.shape
+        pad = np.zeros((-(-ny // k) * k, -(-nx // k) * k))
+        pad[:ny, :nx] = d
+        d = pad.reshape(pad.shape[0] // k, k, pad.shape[1] // k, k).sum(axis=(1, 3))
+        d = d / np.maximum(n_spr, 1)
+    ratio = d / target_l_ha
+    level = np.digitize(ratio, [1e-9, 0.5, 0.9, 1.1 + 1e-9, 1.5])
+    rgba = _DOSE_LUT[level]
     rgba[~drawn] = 0
     img = Image.fromarray(np.ascontiguousarray(rgba[::-1]))
     buf = io.BytesIO()

@@ -54,6 +54,27 @@ Sample rules (a sample is ``t, (x, y), pump_on`` plus the ``airborne`` and ``on_
   the chain: the next good sample joins the last good one if the gap allows.
 - An unknown vehicle index is a caller bug and raises ``ValueError``.
 
+Dose. With each sample's pump flow ``q`` [l/min] (``flow_l_min``; None or NaN: no dose), a
+chained segment [a, b] puts, on the cells of its capsule that its pass has not dosed yet (a
+pass doses a cell once, as it counts it once: on a straight pass that is the strip the
+segment adds, |b − a| × 2r and its cap ahead, and a bend neither leaves a wedge undosed nor
+doses its inside twice; a boom's nozzles spray evenly across the swath)::
+
+    with the ground speed v of both samples (``speed_m_s``):  q̄ / (60 · 2r · v̄)   l/m²
+    without it:                                            V / (2r · |b − a|),  V = q̄·Δt/60
+
+(q̄, v̄ the means of the two samples). The first is what the nozzles apply at that speed and
+does not depend on when the samples were taken: telemetry sampled at a rate of its own gives
+segments whose length and duration jitter independently, and ``V / (2r|b − a|)`` would
+alternate between half and double the dose. Below 0.2 m/s (hovering) or for a segment that
+does not move, the volume V piles up on the disc, ``V / πr²`` per sample. Nothing behind a
+segment's start is dosed by it (the swath starts where the pump came on); the cap ahead of a
+pass's last sample is, so a pass puts down half a disc more than it pumped (0.3 % of a 200 m
+lane at r = 1.5 m). A steady pass at
+flow q and speed v thus applies ``q·10⁴/(60·2r·v)`` l/ha; passes add up. With a
+``target_rate_l_ha`` the figures add the shares of the sprayable area within ±10 % of it,
+below (but sprayed) and above.
+
 Deviation. For samples flagged ``on_plan`` (the caller says when a vehicle is flying its plan,
 or only feeds those), the horizontal distance to that vehicle's planned polyline (x, y of an
 (n, 2) or (n, 3) path): the minimum over its segments of the point-to-segment distance above.
@@ -89,13 +110,15 @@ import numpy.typing as npt
 import shapely
 
 from gcs.coverage.raster import CoverageFigures, CoverageGrid, figures, runs
+from gcs.planning.dose import M2_PER_HA
 
 if TYPE_CHECKING:
     from gcs.planning.plan import Plan
 
 __all__ = ["Deviation", "LiveCoverage", "LiveFigures"]
 
-SNAPSHOT_VERSION = 1
+SNAPSHOT_VERSION = 2  # 2: dose map and flows (version 1 restores with no dose)
+_HOVER_SPEED = 0.2  # m/s: slower than this, a segment's dose goes on its disc
 _JUMP_SLACK_M = 0.5  # position noise allowed on top of max_speed·Δt before a jump is a gap
 _FLUSH_AT = 4096  # buffered deviation samples per vehicle before they are measured
 _PID_MAX = np.iinfo(np.uint16).max
@@ -120,6 +143,29 @@ class Deviation:
 
 
 @dataclass(frozen=True)
+class DoseFigures:
+    """Applied dose against the target, as shares of the sprayable area [%]."""
+
+    target_l_ha: float
+    mean_l_ha: float | None  # over the sprayed sprayable cells
+    within_pct: float  # within ±10 % of the target
+    under_pct: float  # sprayed, but below 90 % of it
+    over_pct: float  # above 110 % of it
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "target_l_ha": self.target_l_ha,
+            "mean_l_ha": self.mean_l_ha,
+            "within_10pct": self.within_pct,
+            "under_pct": self.under_pct,
+            "over_pct": self.over_pct,
+        }
+
+
+DOSE_BAND = 0.10  # ±10 % of the target counts as on target
+
+
+@dataclass(frozen=True)
 class LiveFigures:
     """The paper's metrics at one instant of the live map."""
 
@@ -133,6 +179,7 @@ class LiveFigures:
     samples: int  # accepted
     skipped: int  # non-finite or out of order
     passes: int  # pump-on runs started, all vehicles
+    dose: DoseFigures | None = None  # with a target rate only
 
     @property
     def operation_time_s(self) -> float | None:
@@ -165,6 +212,7 @@ class LiveFigures:
             "samples": self.samples,
             "skipped": self.skipped,
             "passes": self.passes,
+            "dose": None if self.dose is None else self.dose.to_dict(),
         }
 
 
@@ -210,6 +258,7 @@ class LiveCoverage:
         planned_paths: Sequence[npt.ArrayLike | None] | None = None,
         planned_spray: Sequence[npt.ArrayLike | None] | None = None,
         max_cells: int = 30_000_000,
+        target_rate_l_ha: float | None = None,
     ) -> None:
         if not (resolution > 0 and math.isfinite(resolution)):
             raise ValueError(f"resolution must be positive, got {resolution}")
@@ -225,7 +274,7 @@ class LiveCoverage:
                 f"{cells} cells (more than max_cells={max_cells}); use a coarser resolution"
             )
         grid = CoverageGrid.from_region(region, resolution)
-        self._init(grid, spray_radius, n_vehicles, max_gap_s, max_speed)
+        self._init(grid, spray_radius, n_vehicles, max_gap_s, max_speed, target_rate_l_ha)
         self._set_plan(planned_paths, planned_spray)
 
     @classmethod
@@ -250,6 +299,7 @@ class LiveCoverage:
             max_speed=max_speed,
             planned_paths=[t.position for t in trajs],
             planned_spray=[t.spray for t in trajs],
+            target_rate_l_ha=plan.params.application_rate_l_ha,
         )
 
     # -- construction -------------------------------------------------------------------------
@@ -261,7 +311,12 @@ class LiveCoverage:
         n_vehicles: int,
         max_gap_s: float,
         max_speed: float | None,
+        target_rate_l_ha: float | None = None,
     ) -> None:
+        if target_rate_l_ha is not None and not (
+            target_rate_l_ha > 0 and math.isfinite(target_rate_l_ha)
+        ):
+            raise ValueError(f"target_rate_l_ha must be positive, got {target_rate_l_ha}")
         if not (spray_radius > 0 and math.isfinite(spray_radius)):
             raise ValueError(f"spray_radius must be positive, got {spray_radius}")
         n_vehicles = operator.index(n_vehicles)
@@ -285,7 +340,14 @@ class LiveCoverage:
         self._cx = self._ox + (np.arange(nx) + 0.5) * res
         self._cy = self._oy + (np.arange(ny) + 0.5) * res
         self._passes = np.zeros((ny, nx), dtype=np.uint16)
+        self._dose = np.zeros((ny, nx), dtype=np.float32)  # l/m²
+        self._target = None if target_rate_l_ha is None else float(target_rate_l_ha)
+        self._last_q = [math.nan] * n_vehicles  # flow of the last accepted sample [l/min]
+        self._last_v = [math.nan] * n_vehicles  # its ground speed [m/s]
         self._last = [np.zeros((ny, nx), dtype=np.uint16) for _ in range(n_vehicles)]
+        # the pass that last put dose on each cell: a pass doses a cell once (the capsules of
+        # one pass overlap, like its count), so bends neither gap nor double the dose
+        self._dose_pid = [np.zeros((ny, nx), dtype=np.uint16) for _ in range(n_vehicles)]
         # Per-vehicle state: last accepted sample, current pass id (0 = none yet).
         self._has_last = [False] * n_vehicles
         self._last_t = [-math.inf] * n_vehicles
@@ -390,8 +452,11 @@ class LiveCoverage:
         *,
         airborne: bool = True,
         on_plan: bool = True,
+        flow_l_min: float | None = None,
+        speed_m_s: float | None = None,
     ) -> bool:
-        """Feed one telemetry sample (ENU metres, seconds); False if it was skipped."""
+        """Feed one telemetry sample (ENU metres, seconds; the pump's flow for the dose
+        map); False if it was skipped."""
         v = self._vehicle(vehicle)
         t = float(t)
         x, y = float(xy[0]), float(xy[1])  # type: ignore[index]
@@ -410,11 +475,15 @@ class LiveCoverage:
             self._pend_n[v] += 1
             if self._pend_n[v] >= _FLUSH_AT:
                 self._flush(v)
+        q = math.nan if flow_l_min is None else float(flow_l_min)
+        sp = math.nan if speed_m_s is None else float(speed_m_s)
         if pump_on:
             if self._has_last[v] and self._last_on[v]:
                 px, py = self._last_x[v], self._last_y[v]
-                if self._joins(t - self._last_t[v], x - px, y - py):
-                    self._stamp(v, px, py, x, y)
+                dt = t - self._last_t[v]
+                if self._joins(dt, x - px, y - py):
+                    qm, vm = 0.5 * (self._last_q[v] + q), 0.5 * (self._last_v[v] + sp)
+                    self._stamp(v, px, py, x, y, qm, vm, dt)
                 else:
                     self._stamp(v, x, y, x, y)
             else:
@@ -423,6 +492,7 @@ class LiveCoverage:
         self._has_last[v] = True
         self._last_t[v], self._last_x[v], self._last_y[v] = t, x, y
         self._last_on[v] = pump_on
+        self._last_q[v], self._last_v[v] = q, sp
         return True
 
     def add_many(
@@ -434,6 +504,8 @@ class LiveCoverage:
         *,
         airborne: npt.ArrayLike = True,
         on_plan: npt.ArrayLike = True,
+        flow_l_min: npt.ArrayLike | None = None,
+        speed_m_s: npt.ArrayLike | None = None,
     ) -> int:
         """Feed samples of one vehicle in time order: ``t`` (n,), ``xy`` (n, 2|3), ``pump_on``,
         ``airborne``, ``on_plan`` (n,) or scalars. Same result as ``add`` one by one; returns
@@ -449,6 +521,12 @@ class LiveCoverage:
         pump = np.broadcast_to(np.asarray(pump_on, dtype=bool), (n,))
         air = np.broadcast_to(np.asarray(airborne, dtype=bool), (n,))
         plan_flag = np.broadcast_to(np.asarray(on_plan, dtype=bool), (n,))
+        flows = np.broadcast_to(
+            np.asarray(math.nan if flow_l_min is None else flow_l_min, dtype=float), (n,)
+        )
+        speeds = np.broadcast_to(
+            np.asarray(math.nan if speed_m_s is None else speed_m_s, dtype=float), (n,)
+        )
         finite = np.isfinite(ts) & np.isfinite(pts[:, :2]).all(axis=1)
         # Accepted ⇔ finite and not older than the latest accepted sample before it; the
         # latest accepted time equals the running max over the finite ones (induction).
@@ -462,6 +540,7 @@ class LiveCoverage:
         self._samples += k
         ts, x, y = ts[ok], pts[ok, 0], pts[ok, 1]
         pump, air, plan_flag = pump[ok], air[ok], plan_flag[ok]
+        flows, speeds = flows[ok], speeds[ok]
         if air.any():
             ta = ts[air]
             self._first_air[v] = min(self._first_air[v], float(ta.min()))
@@ -486,20 +565,25 @@ class LiveCoverage:
             joins &= dx * dx + dy * dy <= reach * reach
         chain = pump & prev_on & joins
         new = pump & ~prev_on
+        qm = 0.5 * (np.concatenate([[self._last_q[v]], flows[:-1]]) + flows)
+        vm = 0.5 * (np.concatenate([[self._last_v[v]], speeds[:-1]]) + speeds)
         on_idx = np.nonzero(pump)[0]
-        for c, s, ax, ay, bx, by in zip(
+        for c, s, ax, ay, bx, by, q, sp, d in zip(
             chain[on_idx].tolist(),
             new[on_idx].tolist(),
             prev_x[on_idx].tolist(),
             prev_y[on_idx].tolist(),
             x[on_idx].tolist(),
             y[on_idx].tolist(),
+            qm[on_idx].tolist(),
+            vm[on_idx].tolist(),
+            dt[on_idx].tolist(),
             strict=True,
         ):
             if s:
                 self._new_pass(v)
             if c:
-                self._stamp(v, ax, ay, bx, by)
+                self._stamp(v, ax, ay, bx, by, q, sp, d)
             else:
                 self._stamp(v, bx, by, bx, by)
         self._has_last[v] = True
@@ -509,6 +593,7 @@ class LiveCoverage:
             float(y[-1]),
         )
         self._last_on[v] = bool(pump[-1])
+        self._last_q[v], self._last_v[v] = float(flows[-1]), float(speeds[-1])
         return k
 
     def _joins(self, dt: float, dx: float, dy: float) -> bool:
@@ -524,11 +609,24 @@ class LiveCoverage:
         self._n_passes[v] += 1
         if self._pid[v] >= _PID_MAX:  # ids restart; exact, see the module docstring
             self._last[v].fill(0)
+            self._dose_pid[v].fill(0)
             self._pid[v] = 0
         self._pid[v] += 1
 
-    def _stamp(self, v: int, ax: float, ay: float, bx: float, by: float) -> None:
-        """Stamp the capsule of radius r around [a, b] into vehicle v's current pass."""
+    def _stamp(
+        self,
+        v: int,
+        ax: float,
+        ay: float,
+        bx: float,
+        by: float,
+        flow: float = math.nan,
+        speed: float = math.nan,
+        dt: float = 0.0,
+    ) -> None:
+        """Stamp the capsule of radius r around [a, b] into vehicle v's current pass, and
+        its dose (mean ``flow`` l/min, ``speed`` m/s over ``dt`` s; see the module docstring)
+        on the strip it sweeps, or its disc, into the dose map."""
         res, r = self._res, self._radius
         # Cells whose centre (o + (i + ½)·res) lies within the bounding box grown by r.
         c0 = max(math.ceil((min(ax, bx) - r - self._ox) / res - 0.5), 0)
@@ -539,10 +637,21 @@ class LiveCoverage:
             return
         px = (self._cx[c0:c1] - ax).astype(np.float32)
         py = (self._cy[r0:r1] - ay).astype(np.float32)[:, None]
+        pid = self._pid[v]
         ux, uy = bx - ax, by - ay
         l2 = ux * ux + uy * uy
+        volume = flow * dt / 60.0
+        density = math.nan  # l/m² on the capsule's cells this pass has not dosed yet
+        if volume > 0.0 and l2 > 0.0:  # (False for NaN too)
+            if speed >= _HOVER_SPEED:
+                density = flow / (60.0 * 2.0 * self._radius * speed)
+            elif math.isnan(speed):
+                density = volume / (2.0 * self._radius * math.sqrt(l2))
+        ahead = None
         if l2 > 0.0:
             s = px * (ux / l2) + py * (uy / l2)
+            if density > 0.0:
+                ahead = s >= 0.0  # not behind a: a pass's swath starts where its pump did
             np.clip(s, 0.0, 1.0, out=s)
             ex = px - s * ux
             ey = py - s * uy
@@ -552,7 +661,14 @@ class LiveCoverage:
             hit = ex <= self._r2
         else:
             hit = px * px + py * py <= self._r2
-        pid = self._pid[v]
+        if density > 0.0:
+            dp = self._dose_pid[v][r0:r1, c0:c1]
+            fresh = hit & ahead & (dp != pid)
+            self._dose[r0:r1, c0:c1][fresh] += density
+            dp[fresh] = pid
+        elif volume > 0.0:  # standing or hovering: the volume piles up on its disc
+            disc = hit if l2 == 0.0 else (px * px + py * py <= self._r2)
+            self._dose[r0:r1, c0:c1][disc] += volume / (math.pi * self._radius**2)
         last = self._last[v][r0:r1, c0:c1]
         hit &= last != pid
         self._passes[r0:r1, c0:c1] += hit
@@ -609,6 +725,34 @@ class LiveCoverage:
             samples=self._samples,
             skipped=self._skipped,
             passes=sum(self._n_passes),
+            dose=self.dose_figures(),
+        )
+
+    @property
+    def dose_l_ha(self) -> np.ndarray:
+        """(ny, nx) applied dose [l/ha] (a view of the map: do not modify)."""
+        return self._dose * np.float32(M2_PER_HA)
+
+    def dose_figures(self) -> DoseFigures | None:
+        """Dose against the target rate (None without one)."""
+        if self._target is None:
+            return None
+        m = self._grid.sprayable
+        total = int(m.sum())
+        if total == 0:
+            return DoseFigures(self._target, None, 0.0, 0.0, 0.0)
+        d = self._dose[m].astype(float) * M2_PER_HA
+        sprayed = self._passes[m] > 0
+        lo, hi = (1.0 - DOSE_BAND) * self._target, (1.0 + DOSE_BAND) * self._target
+        within = int(((d >= lo) & (d <= hi)).sum())
+        under = int((sprayed & (d < lo)).sum())
+        over = int((d > hi).sum())
+        return DoseFigures(
+            target_l_ha=self._target,
+            mean_l_ha=float(d[sprayed].mean()) if sprayed.any() else None,
+            within_pct=100.0 * within / total,
+            under_pct=100.0 * under / total,
+            over_pct=100.0 * over / total,
         )
 
     # -- snapshots ----------------------------------------------------------------------------
@@ -655,7 +799,19 @@ class LiveCoverage:
             shape=np.array([n, self._ny, self._nx], dtype=np.int64),
             sprayable=np.packbits(self._grid.sprayable),
             passes=self._passes,
+            dose=self._dose,
+            last_q=np.array(self._last_q),
+            last_v=np.array(self._last_v),
+            target=np.array(math.nan if self._target is None else self._target),
             open_bits=open_bits,
+            dose_bits=np.stack(
+                [
+                    np.packbits(self._dose_pid[v] == self._pid[v])
+                    if self._last_on[v] and self._pid[v] > 0
+                    else np.zeros((self._ny * self._nx + 7) // 8, dtype=np.uint8)
+                    for v in range(n)
+                ]
+            ),
             has_last=np.array(self._has_last),
             last_t=np.array(self._last_t),
             last_xy=np.array([self._last_x, self._last_y]).T,
@@ -686,7 +842,7 @@ class LiveCoverage:
         if version is None:
             raise ValueError("not a coverage snapshot: not an .npz archive")
         with z:
-            if version != SNAPSHOT_VERSION:
+            if version not in (1, SNAPSHOT_VERSION):
                 raise ValueError(f"unsupported coverage snapshot version {version}")
             ox, oy, res, radius, max_gap, max_speed = z["config"].tolist()
             n, ny, nx = z["shape"].tolist()
@@ -707,7 +863,22 @@ class LiveCoverage:
                 return out
 
             cov = cls.__new__(cls)
-            cov._init(grid, radius, n, max_gap, None if math.isnan(max_speed) else max_speed)
+            target = float(z["target"]) if version >= 2 else math.nan
+            cov._init(
+                grid,
+                radius,
+                n,
+                max_gap,
+                None if math.isnan(max_speed) else max_speed,
+                None if math.isnan(target) else target,
+            )
+            if version >= 2:
+                cov._dose[...] = z["dose"]
+                for v in range(n):
+                    bits = np.unpackbits(z["dose_bits"][v], count=ny * nx).astype(bool)
+                    cov._dose_pid[v][bits.reshape(ny, nx)] = z["pid"].tolist()[v]
+                cov._last_q = z["last_q"].tolist()
+                cov._last_v = z["last_v"].tolist()
             cov._set_plan(split(z["plan_xy"], z["plan_len"]), split(z["spray_on"], z["spray_len"]))
             cov._passes[...] = z["passes"]
             pid = z["pid"].tolist()

@@ -37,13 +37,19 @@ off, transit and the descent stay position setpoints. Run it at ≥ 40 Hz of mis
 
 Pump. At each tick the planned spray flag of a spraying vehicle is compared with the pump state
 last commanded; a change fires one ``set_pump`` (a task, so the stream never waits for an ack):
-commands land on the plan's segment boundaries to within one tick. Every command is logged in
-``VehicleRun.pump_events`` as (τ, on, accepted). The pump guard then holds the *reported* pump
-to the mission: running anywhere but on a spray segment of a vehicle flying its plan (after a
-failsafe, a lost command, a link that comes back) is an event and gets a pump-off every
-``pump_retry_s`` until the report agrees, even to a lost vehicle; not running where it must
-is an event and the on is repeated. Every way spraying ends (RTL, abort, pause, a failsafe)
-commands the pump off unless the vehicle already reports it off. PX4 has no pump failsafe of
+commands land on the plan's segment boundaries to within one tick. With a target rate
+(``PlanParams.application_rate_l_ha``) the command is the flow for the vehicle's ground speed
+from telemetry (:mod:`gcs.planning.dose`; off below ``pump_min_speed``), re-sent when it moves
+by ``PUMP_STEP`` of full flow, at most every ``PUMP_MIN_INTERVAL_S`` of mission time, so the
+dose holds through accelerations, detours and slow-downs. Every switch is logged in
+``VehicleRun.pump_events`` as (τ, on, accepted), flow updates only counted.
+
+Pump guard. It holds the *reported* pump to the mission: running anywhere but on a spray
+segment of a vehicle flying its plan (after a failsafe, a lost command, a link that comes
+back) is an event and gets a pump-off every ``pump_retry_s`` until the report agrees, even to
+a lost vehicle; not running where it must is an event and the on is repeated. Every way
+spraying ends (RTL, abort, pause, a failsafe) commands the pump off unless the vehicle
+already reports it off. PX4 has no pump failsafe of
 its own: while a link is down, nothing on the ground can stop a pump, and the vehicle's
 offboard-loss failsafe flies home with it running until the link is back or it disarms
 (disarmed outputs are off).
@@ -63,12 +69,15 @@ over) is no longer streamed — a ground station that re-entered offboard would 
 failsafe — its pump is switched off, a breakpoint recorded if it was spraying, and it is
 ``returning``; :meth:`rtl_vehicle` commands a return if it only holds. (Lost detection runs
 in the stream loop, i.e. from transit on; during take-off a silent vehicle fails its altitude
-wait instead.) At the end a still-lost vehicle is ``failed`` ("lost"). While spraying, battery below
-``breakpoint_battery_pct`` or tank below ``breakpoint_tank_l`` sends that vehicle home and
-records a :class:`Breakpoint` (τᵢ, ENU position, reason). With ``hold_for_refill`` the mission
-does not end while a landed vehicle has an open breakpoint (an operator resumes it or calls
-:meth:`finish`); without it, the open breakpoints are in the summary and a new runtime built
-with ``start_at`` flies just the rest (e.g. after a service restart).
+wait instead.) At the end a still-lost vehicle is ``failed`` ("lost"). While spraying, battery
+below ``breakpoint_battery_pct`` or tank below ``breakpoint_tank_l`` sends that vehicle home
+and records a :class:`Breakpoint` (τᵢ, ENU position, reason); so does a planned sortie break
+(``DronePlan.sortie_breaks``, :mod:`gcs.planning.sorties`) once τᵢ reaches it, and the mission
+then waits for that vehicle's refill and resume as with ``hold_for_refill``. With
+``hold_for_refill`` the mission does not end while a landed vehicle has an open breakpoint (an
+operator resumes it or calls :meth:`finish`); without it, the open breakpoints are in the
+summary and a new runtime built with ``start_at`` flies just the rest (e.g. after a service
+restart).
 """
 
 from __future__ import annotations
@@ -95,6 +104,7 @@ from gcs.mission.deconflict import Conflict, closest_approach
 from gcs.mission.fallback import mission_items
 from gcs.mission.preflight import PreflightError, PreflightFailure, check_vehicle
 from gcs.mission.state import TERMINAL, Breakpoint, Phase, Transition, VehicleRun
+from gcs.planning import dose
 from gcs.planning.plan import Plan
 from gcs.vehicle.autopilot import FailsafeChoice, Mode
 from gcs.vehicle.link import LinkError, PositionSetpoint, VehicleLink
@@ -102,6 +112,9 @@ from gcs.vehicle.link import LinkError, PositionSetpoint, VehicleLink
 log = logging.getLogger(__name__)
 
 ControlMode = Literal["trajectory", "smc"]
+SORTIE_DONE = "sortie done:"  # breakpoint reason of a planned break (gcs.planning.sorties)
+PUMP_STEP = 0.03  # a flow change of this fraction of full flow is sent (dose control)
+PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehicle
 
 
 @dataclass(frozen=True)
@@ -478,6 +491,8 @@ class MissionRuntime:
                     why = f"tank empty {s.tank_l:.2f} L"
                 if why:
                     self.rtl_vehicle(i, why)
+                elif (due := self._sortie_due(i)) is not None:
+                    self.rtl_vehicle(i, due)
                 elif self.tau_of(i) >= self.t_end[i] + c.end_hold_s:
                     self._return(i, "plan complete", Phase.RETURNING)
         for cohort in self.cohorts:
@@ -704,8 +719,8 @@ class MissionRuntime:
                             float(yaw_enu_to_ned(ref.yaw[i])),
                         )
                     )
-                if r.phase == Phase.SPRAYING and bool(ref.spray[i]) != r.pump_on:
-                    self._pump(i, bool(ref.spray[i]))
+                if r.phase == Phase.SPRAYING:
+                    self._set_flow(i, bool(ref.spray[i]), states[i], ref.velocity[i])
             else:
                 yaw = float(yaw_enu_to_ned(self._start_yaw[i]))
                 link.send_setpoint(
@@ -719,15 +734,50 @@ class MissionRuntime:
                 self._offboard_asked[i] = now
                 self._spawn(link.start_offboard(), i, "offboard")
 
-    def _pump(self, i: int, on: bool) -> None:
+    def _set_flow(self, i: int, planned: bool, s: Any, ref_velocity: np.ndarray) -> None:
+        """Pump state and flow of a spraying vehicle: the plan's flag, and with a target
+        rate the flow for its ground speed from telemetry (the plan's speed if it reports
+        none), re-commanded when it moves by ``PUMP_STEP`` of full flow, at most every
+        ``PUMP_MIN_INTERVAL_S``."""
+        p, r = self.plan.params, self.runs[i]
+        level = 1.0 if planned else 0.0
+        if planned and p.application_rate_l_ha is not None:
+            v = math.hypot(*s.velocity_enu[:2])
+            if not math.isfinite(v):
+                v = math.hypot(float(ref_velocity[0]), float(ref_velocity[1]))
+            level = dose.pump_fraction(
+                v,
+                p.application_rate_l_ha,
+                p.swath,
+                p.pump_flow_min_l_min,
+                p.pump_flow_max_l_min,
+                p.pump_min_speed,
+            )
+        on = level > 0.0
+        if on != r.pump_on:
+            self._pump(i, on, level)
+        elif (
+            on
+            and abs(level - r.pump_level) >= PUMP_STEP
+            and time.monotonic() - self._pump_sent[i] >= PUMP_MIN_INTERVAL_S / self.cfg.time_scale
+        ):
+            r.pump_updates += 1
+            self._pump(i, True, level, log=False)
+
+    def _pump(self, i: int, on: bool, level: float | None = None, log: bool = True) -> None:
+        """Command vehicle i's pump (``level``: fraction of full flow; default full or off);
+        ``log``: record it in ``pump_events`` (switches, not flow updates)."""
         r = self.runs[i]
-        r.pump_on = on
+        level = (r.pump_level if r.pump_level > 0 else 1.0) if on and level is None else level
+        level = float(level) if on else 0.0
+        r.pump_on, r.pump_level = on, level
         self._pump_sent[i] = time.monotonic()
         tau = self.tau_of(i)
 
         async def go() -> bool:
-            ok = await self.links[i].set_pump(1.0 if on else 0.0)
-            r.pump_events.append((tau, on, bool(ok)))
+            ok = await self.links[i].set_pump(level)
+            if log:
+                r.pump_events.append((tau, on, bool(ok)))
             return ok
 
         self._spawn(go(), i, f"pump {'on' if on else 'off'}")
@@ -743,10 +793,22 @@ class MissionRuntime:
         self._smc_t.pop(i, None)
         self._spawn(self.links[i].rtl(), i, "rtl")
 
+    def _sortie_due(self, i: int) -> str | None:
+        """The reason to send vehicle i home now if its trajectory reached a planned break
+        (``DronePlan.sortie_breaks``) after the one it last resumed from, else None."""
+        breaks = self.plan.drones[i].sortie_breaks
+        ahead = [b for b in breaks if b > float(self.start_tau[i]) + 1e-6]
+        if not ahead or self.tau_of(i) < ahead[0]:
+            return None
+        k = len(breaks) - len(ahead) + 1
+        return f"{SORTIE_DONE} {k} of {len(breaks) + 1}, refill and resume"
+
     def _awaiting_refill(self, i: int) -> bool:
         r = self.runs[i]
+        bp = self.open_breakpoint.get(i)
+        planned = bp is not None and bp.reason.startswith(SORTIE_DONE)
         return (
-            self.cfg.hold_for_refill
+            (self.cfg.hold_for_refill or planned)
             and not self.aborted
             and i in self.open_breakpoint
             and r.phase == Phase.LANDED

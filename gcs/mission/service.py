@@ -421,13 +421,15 @@ class MissionService:
             if not math.isfinite(s.lat):
                 continue
             r = rt.runs[i]
-            pump = s.pump > 0.05 if math.isfinite(s.pump) else r.pump_on
+            reported = math.isfinite(s.pump)
+            pump = s.pump > 0.05 if reported else r.pump_on
+            level = s.pump if reported else r.pump_level
             # The reported pump lags an accepted command by up to one report period (10 Hz
             # on the pymavlink link, which asks for it; PX4's 1 Hz default on MAVSDK, a 4 m
             # strip at spray speed), so the command counts until the report can follow it.
             last = r.pump_events[-1] if r.pump_events else None
             if last is not None and last[2] and rt.tau_of(i) - last[0] < PUMP_REPORT_S:
-                pump = last[1]
+                pump, level = last[1], r.pump_level
             flying_plan = r.phase == Phase.SPRAYING and not rt.paused
             am.coverage.add(
                 i,
@@ -436,6 +438,9 @@ class MissionService:
                 pump,
                 airborne=s.in_air or s.armed,
                 on_plan=flying_plan,
+                # l per minute of mission time, the time the map is kept in (the simulator's)
+                flow_l_min=level * rt.plan.params.pump_flow_max_l_min if pump else 0.0,
+                speed_m_s=math.hypot(*s.velocity_enu[:2]),
             )
 
     async def _sync(self, am: ActiveMission) -> None:

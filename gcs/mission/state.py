@@ -79,6 +79,8 @@ class VehicleRun:
     lost_at: float | None = None
     streaming: bool = False
     pump_on: bool = False
+    pump_level: float = 0.0  # last commanded fraction of full flow
+    pump_updates: int = 0  # flow changes while on (dose control), not in pump_events
     pump_events: list[tuple[float, bool, bool]] = field(default_factory=list)  # (τ, on, ok)
     transitions: list[Transition] = field(default_factory=list)
 

@@ -90,6 +90,39 @@ class PlanParams(BaseModel):
         description="after the main passes, fly straight legs over what they left unsprayed "
         "(less missed area, more time; see gcs.planning.refly)",
     )
+    application_rate_l_ha: float | None = Field(
+        None,
+        gt=0,
+        le=1000,
+        description="target dose [l/ha]: the pump is scaled with ground speed to hold it "
+        "(gcs.planning.dose); None: the pump runs at full flow",
+    )
+    pump_flow_min_l_min: float = Field(
+        0.3, ge=0, le=100, description="lowest flow at which the nozzles still atomise [l/min]"
+    )
+    pump_flow_max_l_min: float = Field(
+        3.3, gt=0, le=100, description="the pump's flow at full command [l/min]"
+    )
+    pump_min_speed: float = Field(
+        1.0, ge=0, le=20, description="pump off below this ground speed [m/s] (dose control only)"
+    )
+    tank_capacity_l: float | None = Field(
+        None,
+        gt=0,
+        le=100,
+        description="plan sorties within this spray tank [l] (gcs.planning.sorties); None: "
+        "no tank limit",
+    )
+    tank_reserve_l: float = Field(0.2, ge=0, le=100, description="liquid kept in the tank [l]")
+    battery_capacity_wh: float | None = Field(
+        None, gt=0, le=100_000, description="plan sorties within this battery [Wh]; None: no limit"
+    )
+    battery_reserve_pct: float = Field(
+        30.0, ge=0, lt=100, description="battery share kept for the unforeseen [%]"
+    )
+    refill_s: float = Field(
+        120.0, ge=0, le=3600, description="time on the ground to refill and swap batteries [s]"
+    )
     dt: float = Field(0.1, gt=0, le=1.0, description="sample step of the trajectories [s]")
     apf_preset: Literal["default", "paper"] = "default"
     apf: ApfParams = Field(default_factory=ApfParams)
@@ -136,6 +169,11 @@ class DronePlan(BaseModel):
     spray_segments: list[tuple[float, float]] = Field(
         description="(t_on, t_off) intervals with the pump on [s]"
     )
+    sortie_breaks: list[float] = Field(
+        default_factory=list,
+        description="planned breakpoints [s]: the drone flies home to refill at each and "
+        "resumes from it (gcs.planning.sorties)",
+    )
 
     def trajectory(self) -> Trajectory:
         """The samples as numpy arrays."""
@@ -168,7 +206,10 @@ class PlanMetrics(BaseModel):
     min_obstacle_clearance_m: float | None = Field(description="None: no obstacles")
     min_separation_m: float | None = Field(description="None: a single drone")
     spray_phase_time_s: float
-    predicted_operation_time_s: float
+    predicted_operation_time_s: float = Field(
+        description="take-off to the last landing, refill stops included [s]"
+    )
+    refill_stops: int = Field(0, description="planned breaks to refill, all drones")
     predicted_missed_pct: float | None = Field(
         None, description="sprayable area no pass covers, % (see planner.predict_coverage)"
     )

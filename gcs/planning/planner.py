@@ -33,7 +33,7 @@ import shapely
 from scipy import ndimage
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
-from gcs.planning import refly
+from gcs.planning import dose, refly, sorties
 from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, perp, step
 from gcs.planning.astar import NoPathError
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
@@ -812,12 +812,34 @@ def curvature_metrics(vel: np.ndarray, acc: np.ndarray, moving: float) -> tuple[
     return float(kappa.max(initial=0.0)), total / vel.shape[1]
 
 
+def check_dose(params: PlanParams) -> None:
+    """A target rate the pump can hold at the spray speed, or a PlanningError saying why not."""
+    rate = params.application_rate_l_ha
+    if rate is None:
+        return
+    lo_q, hi_q = params.pump_flow_min_l_min, params.pump_flow_max_l_min
+    if lo_q >= hi_q:
+        raise PlanningError(
+            f"pump flow range {lo_q:g}–{hi_q:g} l/min is empty: the minimum must be below the "
+            "maximum"
+        )
+    need = float(dose.flow_for(rate, params.swath, params.speed))
+    lo_v, hi_v = dose.speed_range(rate, params.swath, lo_q, hi_q)
+    if not lo_q <= need <= hi_q:
+        raise PlanningError(
+            f"{rate:g} l/ha over a {params.swath:g} m swath at {params.speed:g} m/s needs "
+            f"{need:.2f} l/min; the pump gives {lo_q:g}–{hi_q:g} l/min, so fly between "
+            f"{lo_v:.1f} and {hi_v:.1f} m/s or change the rate"
+        )
+
+
 def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     """Plan ``field`` for the fleet in ``params``; raises PlanningError if unsafe."""
     from gcs.geo import LocalFrame  # the only projection the planner needs, at the very end
 
     t0 = time.perf_counter()
     params = params or PlanParams()
+    check_dose(params)
     apf = effective_apf(params)
     swath = swath_width(params.spray_radius)
     offsets = formation_offsets(params.drones, swath)
@@ -895,6 +917,19 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
             f"{speed_max:.2f} m/s (v_max {params.v_max:.2f}) near "
             f"({pos[k, i, 0]:.1f}, {pos[k, i, 1]:.1f}) at t={t[k]:.1f} s"
         )
+    breaks: list[list[float]] = [[] for _ in range(params.drones)]
+    added_s = 0.0
+    if params.tank_capacity_l is not None or params.battery_capacity_wh is not None:
+        for i in range(params.drones):
+            k = slice(0, int(k_end[i]) + 1)
+            try:
+                plan_i = sorties.plan_sorties(
+                    t[k], pos[k, i], np.linalg.norm(vel[k, i], axis=-1), flags[k, i], params
+                )
+            except ValueError as e:
+                raise PlanningError(f"drone {i}: {e}") from None
+            breaks[i] = plan_i.breaks
+            added_s = max(added_s, plan_i.added_s)
     kappa, heading_change = curvature_metrics(vel, acc, moving=0.5)
     path_len = np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum(axis=0)
     start_xy, end_xy = pos[0].mean(axis=0), pos[-1].mean(axis=0)
@@ -905,6 +940,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         + float(t[-1])
         + float(np.hypot(*end_xy)) / params.speed
         + h / LAND_SPEED
+        + added_s
     )
 
     yaw = formation_yaw(route, flight.s, params.dt, YAW_RATE)
@@ -943,6 +979,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
                     lat=_r(lat, 8),
                 ),
                 spray_segments=segments(t[k], flags[k, i]),
+                sortie_breaks=[round(b, 3) for b in breaks[i]],
             )
         )
     metrics = PlanMetrics(
@@ -953,6 +990,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         min_separation_m=round(separation, 3) if math.isfinite(separation) else None,
         spray_phase_time_s=round(float(t[-1]), 2),
         predicted_operation_time_s=round(operation_time, 1),
+        refill_stops=sum(len(b) for b in breaks),
         sprayable_area_m2=round(float(field.sprayable().area), 1),
         headland_area_m2=round(lanes.headland_area, 1),
         lane_count=len(lanes.lanes),

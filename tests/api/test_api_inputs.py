@@ -880,3 +880,12 @@ def test_delete_field(fleet_api: TestClient) -> None:
     with nothing_written(c):
         refused(c.delete(f"{API}/fields/{flown}", headers=OP), 409, flown, r.json()["id"])
     assert c.get(f"{API}/plans/{pid}", headers=OP).status_code == 200
+
+
+def test_a_rate_the_pump_cannot_hold_is_422_naming_flow_and_speeds(
+    shared: TestClient, shared_fid: str
+) -> None:
+    with nothing_written(shared):
+        params = {"application_rate_l_ha": 60.0}  # 5.4 l/min at 5 m/s; the pump gives 3.3
+        r = shared.post(f"{API}/plans", json={"field_id": shared_fid, "params": params}, headers=OP)
+        refused(r, 422, "60 l/ha", "5.40 l/min", "0.3–3.3 l/min", "3.1 m/s", location="params")

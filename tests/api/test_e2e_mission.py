@@ -36,7 +36,14 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
             "obstacles": [TREE],
         },
     )
-    params = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
+    # 20 l/ha over the 5 m swath at 4 m/s: 2.4 l/min of the pump's 3.3, scaled with speed
+    params = {
+        "drones": 5,
+        "spray_radius": 2.5,
+        "speed": 4.0,
+        "refly_gaps": True,
+        "application_rate_l_ha": 20.0,
+    }
     plan = gcs.post("/plans", {"field_id": field["id"], "params": params})
     ids = [v["id"] for v in gcs.get("/vehicles")]
     mission = gcs.post("/missions", {"plan_id": plan["id"], "vehicle_ids": ids})
@@ -63,6 +70,15 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     assert 0 < report["deviation"]["max_m"] < 1.5
     assert 60 < report["operation_time_s"] < 400
     assert report["paper"]["missed_pct"] == 0.34
+    # Dose: the pump scaled with ground speed holds 20 l/ha within ±10 % on most of the
+    # field (a flown run: 88 %; the rest is lane edges off by the tracking error, pass starts,
+    # overlaps and the lag of the speed the pump follows), and the mean on target.
+    dose = report["dose"]
+    assert dose["target_l_ha"] == 20.0 and abs(dose["mean_l_ha"] - 20.0) < 2.0, dose
+    assert dose["within_10pct"] > 80.0, dose
+    r_png = gcs.http.get(f"/api/v1/missions/{mission['id']}/dose.png")
+    assert r_png.status_code == 200 and r_png.content[:4] == b"\x89PNG"
+    assert r_png.headers["X-Dose-Classes"].split(";")[3] == "90-110%"
 
     # No incursion: at spray height nobody came within the tree's radius + 0.5 m.
     height = plan["params"]["spray_height"]

@@ -174,6 +174,15 @@ def test_operator_flies_and_aborts_a_mission(
     expect(last).to_have_attribute("data-phase", "returning")
     # still enabled: a vehicle its autopilot took over is "returning" but may only hold
     expect(last.locator("button.vc-rtl")).to_be_enabled()
+    # home at its breakpoint: "Resume" (after a refill) appears on its card, confirmed
+    expect(last.locator("button.vc-resume")).to_be_hidden()
+    expect(last).to_have_attribute("data-phase", "landed", timeout=60_000)
+    expect(last.locator("button.vc-resume")).to_be_visible(timeout=10_000)
+    last.locator("button.vc-resume").click()
+    expect(page.locator("#confirm-title")).to_contain_text(f"Resume {vid}")
+    page.click("#confirm-ok")
+    expect(last).not_to_have_attribute("data-phase", "landed", timeout=15_000)
+    expect(last.locator("button.vc-resume")).to_be_hidden()
 
     # abort: cancelled first (nothing happens), then confirmed
     page.click("#btn-abort")

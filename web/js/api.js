@@ -140,6 +140,9 @@ export class Api {
   command(missionId, what) {
     return this.post(`missions/${encodeURIComponent(missionId)}/${what}`);
   }
+  resumeVehicle(missionId, index) {
+    return this.post(`missions/${encodeURIComponent(missionId)}/vehicles/${index}/resume`);
+  }
   rtl(missionId, index) {
     return this.post(`missions/${encodeURIComponent(missionId)}/vehicles/${index}/rtl`);
   }

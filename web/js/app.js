@@ -40,7 +40,10 @@ const state = {
 const fieldMap = new FieldMap($("#map"), {
   onTileProblem: (url) => note("info", `tile server ${url} unreachable: showing the metric grid`),
 });
-const cards = new VehicleCards($("#vehicle-cards"), { onRtl: (id) => rtlVehicle(id) });
+const cards = new VehicleCards($("#vehicle-cards"), {
+  onRtl: (id) => rtlVehicle(id),
+  onResume: (id) => resumeVehicle(id),
+});
 const coverage = new CoverageTable($("#coverage"));
 const eventLog = new EventLog($("#event-log"));
 const socket = new TelemetrySocket({ getKey: () => apiKey.get() });
@@ -115,6 +118,7 @@ function renderVehicles() {
       const v = missionVehicle(id);
       return inFlight() && !!v && !NO_RTL_PHASES.has(v.phase);
     },
+    resumeWhy: (id) => resumeWhy(id),
     online: socket.state === SocketState.CONNECTED,
   });
 }
@@ -625,6 +629,39 @@ $("#btn-abort").addEventListener(
     await simple("abort");
   })
 );
+
+/** Why vehicle `id` can be resumed now (its open breakpoint, or lost), or null. */
+function resumeWhy(id) {
+  const m = state.mission;
+  const v = missionVehicle(id);
+  if (!inFlight() || !v) return null;
+  if (v.lost) return "lost: resume it once it is heard again";
+  const k = missionIndexOf(id);
+  const bp = (m.breakpoints || []).find((b) => b.vehicle === k);
+  if (v.phase === "landed" && bp && bp.remaining && bp.reason !== "progress") {
+    return `landed at its breakpoint (${bp.reason}): refill, then resume from it`;
+  }
+  return null;
+}
+
+async function resumeVehicle(id) {
+  const m = state.mission;
+  const k = missionIndexOf(id);
+  const why = resumeWhy(id);
+  if (!m || k < 0 || !why) return;
+  const ok = await confirmAction($("#confirm-dialog"), {
+    title: `Resume ${id}?`,
+    text: `${id} is ${why}. It takes off and flies the rest of its share.`,
+    confirm: `Resume ${id}`,
+  });
+  if (!ok) return;
+  try {
+    await showMission(await api.resumeVehicle(m.id, k));
+    note("operator", `resume ${id} sent`);
+  } catch (e) {
+    fail(`resume ${id}`, e);
+  }
+}
 
 async function rtlVehicle(id) {
   const m = state.mission;

@@ -1,5 +1,6 @@
 // Per-vehicle cards: mode, armed, altitude, speed, battery, tank, link and age of the last
-// message, the vehicle's mission phase and an RTL button. A lost link is red: "LINK LOST n s".
+// message, the vehicle's mission phase, an RTL button and a Resume button (after a refill at a
+// breakpoint, or a lost vehicle heard again). A lost link is red: "LINK LOST n s".
 
 import { el, num } from "./format.js";
 
@@ -14,9 +15,10 @@ function value(node, v, digits, unit) {
 }
 
 export class VehicleCards {
-  constructor(container, { onRtl } = {}) {
+  constructor(container, { onRtl, onResume } = {}) {
     this.container = container;
     this.onRtl = onRtl;
+    this.onResume = onResume;
     this.cards = new Map(); // id → {root, fields}
   }
 
@@ -29,6 +31,8 @@ export class VehicleCards {
         (f[name] = el("span", { class: "vc-v" }, "—"))); // prettier-ignore
     f.rtl = el("button", { type: "button", class: "danger small vc-rtl", disabled: true }, "RTL");
     f.rtl.addEventListener("click", () => this.onRtl?.(id));
+    f.resume = el("button", { type: "button", class: "small vc-resume", hidden: true }, "Resume");
+    f.resume.addEventListener("click", () => this.onResume?.(id));
     const root = el(
       "article",
       { class: "vcard", dataset: { vehicle: id } },
@@ -42,7 +46,8 @@ export class VehicleCards {
       el("div", { class: "vc-grid" },
         field("alt", "alt"), field("speed", "speed"),
         field("battery", "batt"), field("tank", "tank")), // prettier-ignore
-      el("footer", {}, (f.link = el("div", { class: "vc-link", role: "status" }, "no link")), f.rtl)
+      el("footer", {},
+        (f.link = el("div", { class: "vc-link", role: "status" }, "no link")), f.resume, f.rtl) // prettier-ignore
     );
     c = { root, f };
     this.cards.set(id, c);
@@ -53,7 +58,7 @@ export class VehicleCards {
   /**
    * Render every vehicle. `vehicles`: [{id, state, receivedAt}] with `state` a telemetry frame
    * entry (gcs.mission.service.state_dict); `ctx`: {colourOf(id), phaseOf(id), lostOf(id),
-   * canRtl(id), online} — online false while the telemetry socket is down (data is stale).
+   * canRtl(id), resumeWhy(id) (why it can be resumed, or null), online} — online false while the telemetry socket is down (data is stale).
    */
   render(vehicles, ctx) {
     const now = performance.now();
@@ -77,6 +82,9 @@ export class VehicleCards {
       f.phase.textContent = phase || (s.in_air ? "airborne" : "idle");
       root.dataset.phase = phase || "";
       f.rtl.disabled = !ctx.canRtl(id);
+      const why = ctx.resumeWhy?.(id) ?? null;
+      f.resume.hidden = !why;
+      f.resume.title = why || "";
 
       const age =
         s.last_heard_s === null || s.last_heard_s === undefined

@@ -22,6 +22,7 @@ from gcs.mission.deconflict import closest_approach
 from gcs.mission.preflight import PreflightError
 from gcs.mission.runtime import wait_for
 from gcs.mission.state import Phase
+from gcs.planning import dose
 from gcs.planning.field import Field
 from gcs.planning.plan import PlanParams
 from gcs.planning.planner import plan_field
@@ -41,6 +42,7 @@ class FakeLink(VehicleLink):
         self.setpoints = 0
         self.silent = False
         self.pump_stuck = False  # the pump ignores commands (a lost command, a stuck valve)
+        self.pump_levels: list[tuple[tuple[float, float, float], float]] = []
         self.attitudes: list[tuple[tuple[float, ...], float]] = []
         lon, lat = LocalFrame(*ORIGIN).to_lonlat(east, 0.0)
         self.tracker.update(
@@ -99,6 +101,8 @@ class FakeLink(VehicleLink):
     def send_setpoint(self, sp: PositionSetpoint) -> None:
         self.setpoints += 1
         self._up(lat=sp.lat, lon=sp.lon, alt_rel=sp.alt_rel)
+        if (v := sp.velocity_ned) is not None:  # flies it perfectly: the velocity too
+            self._up(velocity_enu=(v[1], v[0], -v[2]))
 
     def send_local_setpoint(self, *a: object, **k: object) -> None: ...
 
@@ -107,6 +111,7 @@ class FakeLink(VehicleLink):
 
     async def set_pump(self, fraction: float) -> bool:
         self.calls.append(f"pump {fraction:g}")
+        self.pump_levels.append((self.tracker.snapshot().velocity_enu, fraction))
         if not self.pump_stuck:
             self._up(pump=fraction)
         return True
@@ -360,3 +365,69 @@ def test_a_stray_pump_is_switched_off_until_confirmed_and_an_idle_one_retried() 
     assert out["phases"] == ["landed", "landed"]
     assert len(_events(rt, 1, "spraying outside a spray segment")) == 1  # once per episode
     assert links[0].state().pump == 0.0 and links[1].state().pump == 0.0
+
+
+def test_with_a_target_rate_the_pump_follows_the_ground_speed() -> None:
+    rate = 15.0  # 2.25 l/min at 5 m/s over the 5 m swath
+    field = Field(boundary=box(0, 0, 40, 30), origin=ORIGIN)
+    plan = plan_field(field, PlanParams(drones=2, spray_radius=2.5, application_rate_l_ha=rate))
+    p = plan.params
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(time_scale=3.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
+    rt = MissionRuntime(plan, links, cfg)
+    out = asyncio.run(asyncio.wait_for(rt.run(), 60))
+    assert out["phases"] == ["landed", "landed"]
+    for i, link in enumerate(links):
+        on = [(vel, f) for vel, f in link.pump_levels if f > 0]
+        assert rt.runs[i].pump_updates > 0 and on
+        for vel, f in on:
+            # the flow for the speed the vehicle reported when the command went out
+            # (within the update step, and clamped to the pump's range)
+            want = dose.flow_for(rate, p.swath, math.hypot(vel[0], vel[1])) / p.pump_flow_max_l_min
+            lo = p.pump_flow_min_l_min / p.pump_flow_max_l_min
+            assert f == pytest.approx(min(max(want, lo), 1.0), abs=0.035)
+        # off where the plan is off: the switches are the planned segments
+        assert len(rt.runs[i].pump_events) == 2 * len(plan.drones[i].spray_segments)
+
+
+def test_a_planned_sortie_break_sends_the_vehicle_home_and_the_resume_flies_on_from_it() -> None:
+    field = Field(boundary=box(0, 0, 40, 30), origin=ORIGIN)
+    params = PlanParams(drones=2, spray_radius=2.5, tank_capacity_l=0.8, tank_reserve_l=0.1)
+    plan = plan_field(field, params)
+    breaks = [d.sortie_breaks for d in plan.drones]
+    assert all(len(b) == 2 for b in breaks)  # three sorties each
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(
+        time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50,
+        preflight_timeout_s=1.0,
+    )  # fmt: skip
+    rt = MissionRuntime(plan, links, cfg)  # no hold_for_refill: a planned break holds anyway
+    resumed: list[tuple[int, float, list]] = []
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        while not task.done():
+            await asyncio.sleep(0.05)
+            for i in (0, 1):
+                bp = rt.open_breakpoint.get(i)
+                if bp is not None and rt.runs[i].phase == Phase.LANDED:
+                    await asyncio.sleep(0.4)  # some 20 ticks on the ground
+                    assert not task.done()  # the mission waits for the refill
+                    n = len(rt.runs[i].pump_events)
+                    await rt.resume_from_breakpoint(i)
+                    resumed.append((i, bp.mission_time, rt.runs[i].pump_events, n))
+        return await task
+
+    out = asyncio.run(asyncio.wait_for(go(), 90))
+    assert out["phases"] == ["landed", "landed"] and out["open_breakpoints"] == {}
+    for i in (0, 1):
+        mine = [b for b in rt.breakpoints if b.vehicle == i]
+        assert [b.reason.split(",")[0] for b in mine] == [
+            "sortie done: 1 of 3",
+            "sortie done: 2 of 3",
+        ]
+        for b, planned in zip(mine, breaks[i], strict=True):
+            assert planned <= b.mission_time < planned + 1.0  # within a tick of mission time
+    assert len(resumed) == 4
+    for _i, tau_b, events, n in resumed:  # each sortie sprays from its breakpoint on
+        assert events[n:] and min(tau for tau, _, _ in events[n:]) >= tau_b - 1e-6

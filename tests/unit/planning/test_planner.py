@@ -321,3 +321,18 @@ def test_a_headland_wide_enough_keeps_every_turn_inside_the_field() -> None:
     for t in plan.trajectories():
         assert shapely.contains_xy(inside, t.position[:, 0], t.position[:, 1]).all()
     assert plan.metrics.headland_area_m2 == pytest.approx(150 * 90 - 134 * 74, rel=1e-6)
+
+
+def test_a_target_rate_is_checked_against_the_pump_at_the_spray_speed() -> None:
+    field = Field(boundary=box(0, 0, 60, 40), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(application_rate_l_ha=25.0))
+    assert plan.params.application_rate_l_ha == 25.0
+    with pytest.raises(PlanningError, match=r"needs 5\.40 l/min.*between 0\.3 and 3\.1 m/s"):
+        plan_field(field, PlanParams(application_rate_l_ha=60.0))
+    with pytest.raises(PlanningError, match=r"needs 0\.09 l/min"):
+        plan_field(field, PlanParams(application_rate_l_ha=1.0))
+    with pytest.raises(PlanningError, match="flow range"):
+        plan_field(
+            field,
+            PlanParams(application_rate_l_ha=25, pump_flow_min_l_min=3, pump_flow_max_l_min=2),
+        )
