@@ -128,6 +128,16 @@ class MissionCreate(Strict):
     vehicle_ids: list[str] = Field(min_length=1, max_length=50)
     control: Literal["trajectory", "smc"] = "trajectory"
     hold_for_refill: bool = False
+    wind_limit_m_s: float | None = Field(
+        6.0,
+        gt=0,
+        le=30,
+        description="no start and spraying paused above this wind [m/s] (the vehicles' "
+        "estimates, or wind_m_s); null: no limit",
+    )
+    wind_m_s: float | None = Field(
+        None, ge=0, le=60, description="wind measured on the field [m/s], if known"
+    )
 
 
 class MissionVehicleOut(BaseModel):

@@ -54,6 +54,12 @@ its own: while a link is down, nothing on the ground can stop a pump, and the ve
 offboard-loss failsafe flies home with it running until the link is back or it disarms
 (disarmed outputs are off).
 
+Wind. The wind at a vehicle is the larger of its autopilot's estimate (``WIND_COV``) and the
+mission's ``wind_m_s``. Above ``wind_limit_m_s`` the preflight fails ("wind") and, while
+spraying, the mission pauses (pumps off, clock frozen); it resumes once the strongest wind at
+the vehicles has stayed 1 m/s below the limit for ``wind_resume_s`` of mission time. Only a
+wind pause is resumed that way, never an operator's.
+
 Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (stream from the
 frozen clock, re-enter offboard), :meth:`abort` (pump off, all RTL, phase ``aborted``),
 :meth:`rtl_vehicle` (one vehicle home, a breakpoint recorded), :meth:`resume_vehicle` (a lost
@@ -145,6 +151,9 @@ class MissionConfig:
     breakpoint_tank_l: float = 0.02
     hold_for_refill: bool = False
     resume_margin_m: float = 0.5
+    wind_limit_m_s: float | None = 6.0  # hold at start, pause spraying above it (None: off)
+    wind_m_s: float | None = None  # wind measured on the field, if the operator gives one
+    wind_resume_s: float = 10.0  # mission s below the limit (less 1 m/s) before spraying resumes
     pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
     pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
     failsafe: FailsafeChoice = field(default_factory=FailsafeChoice)
@@ -229,9 +238,14 @@ class MissionRuntime:
         self._stream_since = [math.inf] * self.n
         self._offboard_asked = [-math.inf] * self.n
         self._offboard_seen = [False] * self.n  # in offboard since its stream (re)started
+        # heartbeats that may still show the mode from before the stream (re)started or
+        # before the last offboard request: a mode counts from the next one on
+        self._hb_mark = [0] * self.n
         self._pump_sent = [-math.inf] * self.n  # time.monotonic() of the last pump command
         self._pump_stray = [False] * self.n  # reported spraying where it must not
         self._pump_idle = [False] * self.n  # reported not spraying where it must
+        self._wind_paused = False  # paused by the wind limit (not by the operator)
+        self._wind_calm_since = math.inf  # time.monotonic() since the wind is low again
         self._transit_from: list[np.ndarray] = [np.zeros(3)] * self.n
         t0 = self.sampler.t_start
         self.start_tau = np.array(
@@ -322,7 +336,48 @@ class MissionRuntime:
             out += check_vehicle(
                 i, self.links[i].state(), now, c.min_battery_pct, c.min_tank_l, c.require_tank
             )
+            wind = self._wind_of(i)
+            if c.wind_limit_m_s is not None and wind > c.wind_limit_m_s:
+                why = f"{wind:.1f} m/s over the {c.wind_limit_m_s:g} m/s limit"
+                out.append(PreflightFailure(i, self.links[i].state().sys_id, "wind", why))
         return out
+
+    def _wind_of(self, i: int) -> float:
+        """Horizontal wind at vehicle i [m/s]: the larger of its autopilot's estimate and the
+        mission's measured wind (0 when neither is known)."""
+        w = self.links[i].state().wind_enu
+        est = math.hypot(w[0], w[1])
+        given = self.cfg.wind_m_s or 0.0
+        return max(est, given) if math.isfinite(est) else given
+
+    def _check_wind(self, mono: float) -> None:
+        """Pause spraying while the wind (the strongest at any flying vehicle) is over the
+        limit; resume once it has stayed 1 m/s below it for ``wind_resume_s``. An operator's
+        own pause is never resumed by this."""
+        c = self.cfg
+        if c.wind_limit_m_s is None:
+            return
+        flying = [i for i in self.cohort_of if self.runs[i].phase == Phase.SPRAYING]
+        if not flying and not self._wind_paused:
+            return
+        wind = max((self._wind_of(i) for i in (flying or self.cohort_of)), default=0.0)
+        if wind > c.wind_limit_m_s:
+            self._wind_calm_since = math.inf
+            if not self.paused:
+                self._event(
+                    None, f"wind {wind:.1f} m/s over the {c.wind_limit_m_s:g} m/s limit: paused"
+                )
+                self.pause()
+                self._wind_paused = True
+        elif self._wind_paused and self.paused:
+            if wind > c.wind_limit_m_s - 1.0:
+                self._wind_calm_since = math.inf
+            elif not math.isfinite(self._wind_calm_since):
+                self._wind_calm_since = mono
+            elif (mono - self._wind_calm_since) * c.time_scale >= c.wind_resume_s:
+                self._event(None, f"wind {wind:.1f} m/s, under the limit again: resumed")
+                self._wind_paused = False
+                self.resume()
 
     def geofence_latlon(self) -> list[tuple[float, float]]:
         """The field's convex hull grown by the margin, as (lat, lon) vertices."""
@@ -435,6 +490,7 @@ class MissionRuntime:
         self.runs[i].streaming = True
         self._stream_since[i] = now
         self._offboard_seen[i] = False
+        self._hb_mark[i] = self.links[i].state().heartbeats + 1  # the next may be in flight
 
     async def _stream(self) -> None:
         loop = asyncio.get_running_loop()
@@ -476,7 +532,10 @@ class MissionRuntime:
                 continue
             if r.streaming and not self.paused and s.heartbeats:
                 if s.mode == Mode.OFFBOARD:
-                    self._offboard_seen[i] = True
+                    # only a heartbeat sent after our own request: one from before a pause
+                    # still says offboard, and the hold that follows is ours, not a failsafe
+                    if s.heartbeats > self._hb_mark[i]:
+                        self._offboard_seen[i] = True
                 elif self._offboard_seen[i] and s.mode != Mode.UNKNOWN:
                     self._taken_over(i, s)
             if r.phase in (Phase.RETURNING, Phase.ABORTED) and not s.armed and s.heartbeats:
@@ -495,6 +554,7 @@ class MissionRuntime:
                     self.rtl_vehicle(i, due)
                 elif self.tau_of(i) >= self.t_end[i] + c.end_hold_s:
                     self._return(i, "plan complete", Phase.RETURNING)
+        self._check_wind(mono)
         for cohort in self.cohorts:
             self._advance_cohort(cohort, states, now)
         self._send_all(states, now)
@@ -732,6 +792,7 @@ class MissionRuntime:
                 and now - self._offboard_asked[i] > 1.5
             ):
                 self._offboard_asked[i] = now
+                self._hb_mark[i] = states[i].heartbeats
                 self._spawn(link.start_offboard(), i, "offboard")
 
     def _set_flow(self, i: int, planned: bool, s: Any, ref_velocity: np.ndarray) -> None:
@@ -846,6 +907,7 @@ class MissionRuntime:
 
     def resume(self) -> None:
         """Stream again from the frozen clock; offboard is re-entered after warm-up."""
+        self._wind_paused = False  # an operator's resume overrides a wind pause
         if not self.paused:
             return
         now = asyncio.get_running_loop().time()

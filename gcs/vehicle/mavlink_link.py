@@ -73,6 +73,8 @@ DEFAULT_STREAM_RATES: dict[str, float] = {
     # the pump and tank (gcs.sim and a sprayer that reports them): the as-applied map needs
     # the pump's switching to a tenth of a second, not the 1 Hz default (4 m at spray speed)
     "NAMED_VALUE_FLOAT": 10.0,
+    # the autopilot's wind estimate, for the mission's wind limit (not in PX4's onboard set)
+    "WIND_COV": 1.0,
 }
 
 
@@ -257,6 +259,8 @@ class MavlinkLink(VehicleLink):
             tr.update(home=(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1e3))
         elif t == "EXTENDED_SYS_STATE":
             tr.update(in_air=m.landed_state in _LANDED_IN_AIR)
+        elif t == "WIND_COV":  # NED: x north, y east, z down
+            tr.update(wind_enu=(float(m.wind_y), float(m.wind_x), -float(m.wind_z)))
         elif t == "NAMED_VALUE_FLOAT":
             name = m.name.rstrip("\x00") if isinstance(m.name, str) else m.name
             if name == "TANK_L":

@@ -21,7 +21,8 @@ Mapping (where MAVSDK's API decides):
   quaternion (ZYX, FRD→NED);
 - parameters: the type is learnt by reading (float, or int on WRONG_TYPE) and cached, then
   the typed setter is used (MAVSDK handles PX4's byte-wise encoding);
-- tank level, pump and heartbeats: ``MavlinkDirect`` subscriptions (NAMED_VALUE_FLOAT, HEARTBEAT).
+- tank level, pump, wind estimate and heartbeats: ``MavlinkDirect`` subscriptions
+  (NAMED_VALUE_FLOAT, WIND_COV, HEARTBEAT).
 
 Recording limit. MAVSDK owns the sockets, so its .tlog records what this backend sees, not the
 wire. Received: every message MAVSDK parsed, delivered as JSON by ``MavlinkDirect`` and
@@ -256,12 +257,16 @@ class MavsdkLink(VehicleLink):
                 tr.heartbeat(sys_id=self.sys_id, autopilot=self.behaviour.name)
             elif msg.message_name == "NAMED_VALUE_FLOAT":
                 nvf(msg, None)
+            elif msg.message_name == "WIND_COV":  # NED: x north, y east, z down
+                f = json.loads(msg.fields_json)
+                tr.update(wind_enu=(float(f["wind_y"]), float(f["wind_x"]), -float(f["wind_z"])))
 
         if self.hub.tlog is not None:
             self.direct.subscribe_message("", any_msg)
         else:
             self.direct.subscribe_message("HEARTBEAT", any_msg)
             self.direct.subscribe_message("NAMED_VALUE_FLOAT", any_msg)
+            self.direct.subscribe_message("WIND_COV", any_msg)
 
     def state(self) -> VehicleState:
         return self.tracker.snapshot()

@@ -48,6 +48,7 @@ class VehicleState:
     battery_v: float = NAN
     tank_l: float = NAN
     pump: float = NAN
+    wind_enu: tuple[float, float, float] = (NAN, NAN, NAN)  # the autopilot's estimate, m/s
     gps_fix: int = 0  # GPS_FIX_TYPE: 3 = 3D
     satellites: int = 0
     home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL

@@ -4,9 +4,10 @@ coverage is within bounds, no vehicle entered the tree's clearance, separation h
 report and the tlog are written.
 
 The bounds are what the system achieves today, not the goal: the issue asks for ≤ 1 % missed
-and over-sprayed; the plan predicts 1.1 % and 1.5 %, and flown runs gave 1.6–2.9 % missed and
-about 2 % over-sprayed (corners the re-fly legs cannot reach beside the tree, re-fly swaths
-over the detours' partial coverage, pump switches located to one telemetry sample)."""
+and over-sprayed; the plan predicts 1.0 % and 1.5 %, and flown runs gave 1.4–2.9 % missed and
+1.3–2 % over-sprayed (corners the re-fly legs cannot reach beside the tree, re-fly swaths
+over the detours' partial coverage, pump switches located to one telemetry sample). The
+plan holds 20 l/ha with the pump scaled to ground speed; the dose is checked too."""
 
 from __future__ import annotations
 

@@ -29,11 +29,15 @@ async def until(fn: Callable[[], bool], timeout: float, what: str) -> None:
     raise TimeoutError(f"{what}: not within {timeout} s")
 
 
-async def fly_to_point_and_land(link: VehicleLink, frame: LocalFrame) -> None:
+async def fly_to_point_and_land(
+    link: VehicleLink, frame: LocalFrame, wind: tuple[float, float]
+) -> None:
     ident = await link.identify()
     assert ident.autopilot == "px4" and ident.sys_id == link.state().sys_id
     await until(lambda: link.state().home is not None, 10, "home")
     await until(lambda: link.state().gps_fix >= 3, 10, "3D fix")
+    # the autopilot's wind estimate (WIND_COV), in ENU, for the mission's wind limit
+    await until(lambda: math.dist(link.state().wind_enu[:2], wind) < 0.5, 5, "wind estimate")
     assert await link.param_set("MPC_TKO_SPEED", 3.0) == pytest.approx(3.0)
     assert await link.param_get("MAV_SYS_ID") == ident.sys_id  # INT32 bytewise decoded
     for _ in range(40):  # pre-arm checks pass ~5.5 s after boot (fast boot here)
@@ -92,6 +96,8 @@ def _check_tlog(path: Path, vehicle_sys: int) -> None:
 
 def test_mavlink_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path) -> None:
     fleet = sim_fleet(1, speedup=2.0)
+    fleet.set_wind(4.0, 270.0, 0.0)  # from the west: blowing east
+    wind = tuple(fleet.call(lambda f: f.phys.wind_mean[0, :2].tolist()))
     ep = fleet.endpoints[0]
     lat, lon = fleet.config.home_of(0)
     frame = LocalFrame(lon, lat)
@@ -101,7 +107,7 @@ def test_mavlink_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path)
         link = MavlinkLink(ep.pymavlink_url, frame=frame, tlog=tlog)
         try:
             await link.connect(timeout=15)
-            await fly_to_point_and_land(link, frame)
+            await fly_to_point_and_land(link, frame, wind)
         finally:
             await link.close()
             tlog.close()
@@ -114,6 +120,8 @@ def test_mavsdk_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path) 
     from gcs.vehicle.mavsdk_link import MavsdkHub, MavsdkLink
 
     fleet = sim_fleet(1, speedup=2.0)
+    fleet.set_wind(4.0, 270.0, 0.0)  # from the west: blowing east
+    wind = tuple(fleet.call(lambda f: f.phys.wind_mean[0, :2].tolist()))
     ep = fleet.endpoints[0]
     lat, lon = fleet.config.home_of(0)
     frame = LocalFrame(lon, lat)
@@ -123,7 +131,7 @@ def test_mavsdk_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path) 
         link = MavsdkLink(hub, ep.mavsdk_url, frame=frame)
         try:
             await link.connect(timeout=15)
-            await fly_to_point_and_land(link, frame)
+            await fly_to_point_and_land(link, frame, wind)
         finally:
             await link.close()
 

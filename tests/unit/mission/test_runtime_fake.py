@@ -431,3 +431,61 @@ def test_a_planned_sortie_break_sends_the_vehicle_home_and_the_resume_flies_on_f
     assert len(resumed) == 4
     for _i, tau_b, events, n in resumed:  # each sortie sprays from its breakpoint on
         assert events[n:] and min(tau for tau, _, _ in events[n:]) >= tau_b - 1e-6
+
+
+def test_wind_over_the_limit_holds_the_start_and_pauses_spraying_until_it_drops() -> None:
+    plan = _two_drone_plan()
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    fast = {"time_scale": 10.0, "takeoff_stagger_s": 0.0, "transit_speed": 20.0, "rate_hz": 50}
+    # at the start: a vehicle's estimate, or the wind measured on the field
+    links[1].tracker.update(wind_enu=(6.5, 2.0, 0.0))
+    rt = MissionRuntime(plan, links, MissionConfig(**fast, preflight_timeout_s=0.3))
+    with pytest.raises(PreflightError, match=r"vehicle 1 .*wind: 6\.8 m/s over the 6 m/s limit"):
+        asyncio.run(rt.preflight())
+    links[1].tracker.update(wind_enu=(1.0, 0.0, 0.0))
+    windy = MissionConfig(**fast, preflight_timeout_s=0.3, wind_m_s=7.0)
+    with pytest.raises(PreflightError, match=r"wind: 7\.0 m/s"):
+        asyncio.run(MissionRuntime(plan, links, windy).preflight())
+
+    # while spraying: paused (pump off) while it blows, resumed once it has dropped
+    cfg = MissionConfig(**fast, wind_resume_s=2.0)
+    rt = MissionRuntime(plan, links, cfg)
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "plan" and rt.tau > 3.0, 10, "spraying")
+        links[0].tracker.update(wind_enu=(0.0, -7.5, 0.0))
+        await wait_for(lambda: rt.paused, 1, "paused by the wind")
+        assert not any(r.pump_on for r in rt.runs)
+        tau = rt.tau
+        links[0].tracker.update(wind_enu=(0.0, -5.5, 0.0))  # under the limit, not by 1 m/s
+        await asyncio.sleep(0.5)  # 5 s of mission time
+        assert rt.paused and rt.tau == tau
+        links[0].tracker.update(wind_enu=(0.0, -3.0, 0.0))
+        await wait_for(lambda: not rt.paused, 1, "resumed when calm")
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"]
+    texts = [t for _, v, t in rt.events if v is None]
+    assert any("wind 7.5 m/s over the 6 m/s limit: paused" in t for t in texts)
+    assert any("under the limit again: resumed" in t for t in texts)
+
+
+def test_an_operators_pause_is_not_resumed_by_calm_wind() -> None:
+    plan = _two_drone_plan()
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50,
+                        wind_resume_s=0.5)  # fmt: skip
+    rt = MissionRuntime(plan, links, cfg)
+
+    async def go() -> None:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "plan" and rt.tau > 3.0, 10, "spraying")
+        rt.pause()
+        await asyncio.sleep(0.5)  # calm for 5 s of mission time
+        assert rt.paused
+        rt.abort()
+        await asyncio.wait_for(task, 30)
+
+    asyncio.run(go())
