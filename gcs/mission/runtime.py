@@ -342,15 +342,15 @@ class MissionRuntime:
                 out.append(PreflightFailure(i, self.links[i].state().sys_id, "wind", why))
         return out
 
-    def _wind_of(self, i: int) -> float:
-        """Horizontal wind at vehicle i [m/s]: the larger of its autopilot's estimate and the
-        mission's measured wind (0 when neither is known)."""
-        w = self.links[i].state().wind_enu
+    def _wind_of(self, i: int, s: Any = None) -> float:
+        """Horizontal wind at vehicle i [m/s] (``s``: its state if already read): the larger
+        of its autopilot's estimate and the mission's measured wind (0 when neither is known)."""
+        w = (s if s is not None else self.links[i].state()).wind_enu
         est = math.hypot(w[0], w[1])
         given = self.cfg.wind_m_s or 0.0
         return max(est, given) if math.isfinite(est) else given
 
-    def _check_wind(self, mono: float) -> None:
+    def _check_wind(self, mono: float, states: Sequence[Any]) -> None:
         """Pause spraying while the wind (the strongest at any flying vehicle) is over the
         limit; resume once it has stayed 1 m/s below it for ``wind_resume_s``. An operator's
         own pause is never resumed by this."""
@@ -360,7 +360,7 @@ class MissionRuntime:
         flying = [i for i in self.cohort_of if self.runs[i].phase == Phase.SPRAYING]
         if not flying and not self._wind_paused:
             return
-        wind = max((self._wind_of(i) for i in (flying or self.cohort_of)), default=0.0)
+        wind = max((self._wind_of(i, states[i]) for i in flying or self.cohort_of), default=0.0)
         if wind > c.wind_limit_m_s:
             self._wind_calm_since = math.inf
             if not self.paused:
@@ -554,7 +554,7 @@ class MissionRuntime:
                     self.rtl_vehicle(i, due)
                 elif self.tau_of(i) >= self.t_end[i] + c.end_hold_s:
                     self._return(i, "plan complete", Phase.RETURNING)
-        self._check_wind(mono)
+        self._check_wind(mono, states)
         for cohort in self.cohorts:
             self._advance_cohort(cohort, states, now)
         self._send_all(states, now)
