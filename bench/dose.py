@@ -56,18 +56,13 @@ def flows(plan: Plan, speed: np.ndarray, spray: np.ndarray, scaled: bool) -> np.
     if not scaled:
         q = float(dose.flow_for(p.application_rate_l_ha, p.swath, p.speed))
         return np.where(spray, q, 0.0)
-    frac = np.array(
-        [
-            dose.pump_fraction(
-                float(v),
-                p.application_rate_l_ha,
-                p.swath,
-                p.pump_flow_min_l_min,
-                p.pump_flow_max_l_min,
-                p.pump_min_speed,
-            )
-            for v in speed
-        ]
+    frac = dose.pump_fraction(
+        speed,
+        p.application_rate_l_ha,
+        p.swath,
+        p.pump_flow_min_l_min,
+        p.pump_flow_max_l_min,
+        p.pump_min_speed,
     )
     return np.where(spray, frac * p.pump_flow_max_l_min, 0.0)
 

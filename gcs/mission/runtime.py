@@ -806,13 +806,15 @@ class MissionRuntime:
             v = math.hypot(*s.velocity_enu[:2])
             if not math.isfinite(v):
                 v = math.hypot(float(ref_velocity[0]), float(ref_velocity[1]))
-            level = dose.pump_fraction(
-                v,
-                p.application_rate_l_ha,
-                p.swath,
-                p.pump_flow_min_l_min,
-                p.pump_flow_max_l_min,
-                p.pump_min_speed,
+            level = float(
+                dose.pump_fraction(
+                    v,
+                    p.application_rate_l_ha,
+                    p.swath,
+                    p.pump_flow_min_l_min,
+                    p.pump_flow_max_l_min,
+                    p.pump_min_speed,
+                )
             )
         on = level > 0.0
         if on != r.pump_on:

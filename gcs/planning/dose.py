@@ -32,18 +32,18 @@ def rate_of(flow_l_min: npt.ArrayLike, swath_m: float, speed_m_s: npt.ArrayLike)
 
 
 def pump_fraction(
-    speed_m_s: float,
+    speed_m_s: npt.ArrayLike,
     rate_l_ha: float,
     swath_m: float,
     flow_min_l_min: float,
     flow_max_l_min: float,
     min_speed_m_s: float,
-) -> float:
-    """The pump command (fraction of full flow, 0 = off) for the target rate at this speed."""
-    if not speed_m_s >= min_speed_m_s:  # also NaN: no speed known, no spraying
-        return 0.0
-    q = float(flow_for(rate_l_ha, swath_m, speed_m_s))
-    return float(np.clip(q, flow_min_l_min, flow_max_l_min) / flow_max_l_min)
+) -> np.ndarray:
+    """The pump command (fraction of full flow, 0 = off) for the target rate at each speed;
+    NaN speed (unknown) gives 0."""
+    v = np.asarray(speed_m_s, float)
+    q = np.clip(flow_for(rate_l_ha, swath_m, np.nan_to_num(v)), flow_min_l_min, flow_max_l_min)
+    return np.where(v >= min_speed_m_s, q / flow_max_l_min, 0.0)
 
 
 def speed_range(

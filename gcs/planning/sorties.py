@@ -45,15 +45,19 @@ class Sorties:
     added_s: float
 
 
-def flow_along(
-    t: np.ndarray, speed: np.ndarray, spray: np.ndarray, params: PlanParams
-) -> np.ndarray:
+def flow_along(speed: np.ndarray, spray: np.ndarray, params: PlanParams) -> np.ndarray:
     """Planned pump flow [l/min] per sample: the target rate at the planned speed, or full."""
     if params.application_rate_l_ha is None:
         return np.where(spray, params.pump_flow_max_l_min, 0.0)
-    q = dose.flow_for(params.application_rate_l_ha, params.swath, speed)
-    q = np.clip(q, params.pump_flow_min_l_min, params.pump_flow_max_l_min)
-    return np.where(spray & (speed >= params.pump_min_speed), q, 0.0)
+    frac = dose.pump_fraction(
+        speed,
+        params.application_rate_l_ha,
+        params.swath,
+        params.pump_flow_min_l_min,
+        params.pump_flow_max_l_min,
+        params.pump_min_speed,
+    )
+    return np.where(spray, frac * params.pump_flow_max_l_min, 0.0)
 
 
 def plan_sorties(
@@ -77,7 +81,7 @@ def plan_sorties(
     usable_wh = batt * (1.0 - params.battery_reserve_pct / 100.0) if batt is not None else np.inf
     if usable_l <= 0 or usable_wh <= 0:
         raise ValueError("the reserves leave nothing to fly with")
-    q = flow_along(t, speed, spray, params)
+    q = flow_along(speed, spray, params)
     dt = np.diff(t, prepend=t[0])
     litres = q * dt / 60.0  # per sample step
     h = params.spray_height

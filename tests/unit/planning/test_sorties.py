@@ -31,7 +31,7 @@ def test_every_sortie_fits_the_tank_and_the_next_resumes_at_the_break() -> None:
     for d in plan.drones:
         tr = d.trajectory()
         speed = np.linalg.norm(tr.velocity[:, :2], axis=1)
-        q = flow_along(tr.t, speed, tr.spray, params)
+        q = flow_along(speed, tr.spray, params)
         litres = np.concatenate([[0.0], np.cumsum(q[1:] * np.diff(tr.t) / 60.0)])
         edges = [tr.t[0], *d.sortie_breaks, tr.t[-1]]
         assert d.sortie_breaks == sorted(d.sortie_breaks)
