@@ -32,7 +32,8 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
-from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
+from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell, runs, stamp_pass
+from gcs.geo import LocalFrame
 from gcs.planning import dose, refly, sorties
 from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, perp, step
 from gcs.planning.astar import NoPathError
@@ -833,10 +834,62 @@ def check_dose(params: PlanParams) -> None:
         )
 
 
+def drone_plans(
+    frame: LocalFrame,
+    t: np.ndarray,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    acc: np.ndarray,
+    yaw: np.ndarray,
+    flags: np.ndarray,
+    k_end: np.ndarray,
+    offsets: np.ndarray,
+    height: float,
+    breaks: list[list[float]] | None = None,
+) -> list[DronePlan]:
+    """The plan document's drones from the flight's (K, N, …) arrays: drone i's samples end
+    at ``k_end[i]`` (its own share), flown at ``height``, with lon/lat through ``frame``."""
+    n = pos.shape[1]
+    z = np.full(len(t), height)
+    zeros = np.zeros(len(t))
+    # one projection call for every sample of every drone (each call has a fixed cost)
+    lon_all, lat_all = (
+        np.reshape(a, pos.shape[:2])
+        for a in frame.to_lonlat(pos[..., 0].ravel(), pos[..., 1].ravel())
+    )
+    drones = []
+    for i in range(n):
+        k = slice(0, int(k_end[i]) + 1)  # a drone's samples end when its own share does
+        drones.append(
+            DronePlan(
+                index=i,
+                role="leader" if i == 0 else "follower",
+                offset=(float(offsets[i, 0]), float(offsets[i, 1])),
+                samples=Samples.model_construct(  # built here from floats: no re-validation
+                    t=_r(t[k], 3),
+                    x=_r(pos[k, i, 0], 4),
+                    y=_r(pos[k, i, 1], 4),
+                    z=_r(z[k], 3),
+                    vx=_r(vel[k, i, 0], 4),
+                    vy=_r(vel[k, i, 1], 4),
+                    vz=_r(zeros[k], 1),
+                    ax=_r(acc[k, i, 0], 4),
+                    ay=_r(acc[k, i, 1], 4),
+                    az=_r(zeros[k], 1),
+                    yaw=_r(yaw[k], 4),
+                    spray=flags[k, i].tolist(),
+                    lon=_r(lon_all[k, i], 8),
+                    lat=_r(lat_all[k, i], 8),
+                ),
+                spray_segments=segments(t[k], flags[k, i]),
+                sortie_breaks=[] if breaks is None else [round(b, 3) for b in breaks[i]],
+            )
+        )
+    return drones
+
+
 def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     """Plan ``field`` for the fleet in ``params``; raises PlanningError if unsafe."""
-    from gcs.geo import LocalFrame  # the only projection the planner needs, at the very end
-
     t0 = time.perf_counter()
     params = params or PlanParams()
     check_dose(params)
@@ -946,42 +999,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     yaw = formation_yaw(route, flight.s, params.dt, YAW_RATE)
     yaw = np.concatenate([yaw, np.full(len(t) - len(yaw), yaw[-1])])  # held on re-fly legs
     frame = LocalFrame(*field.origin)
-    drones = []
-    z = np.full(len(t), h)
-    zeros = np.zeros(len(t))
-    # one projection call for every sample of every drone (each call has a fixed cost)
-    lon_all, lat_all = (
-        np.reshape(a, pos.shape[:2])
-        for a in frame.to_lonlat(pos[..., 0].ravel(), pos[..., 1].ravel())
-    )
-    for i in range(params.drones):
-        k = slice(0, int(k_end[i]) + 1)  # a drone's samples end when its own share does
-        lon, lat = lon_all[k, i], lat_all[k, i]
-        drones.append(
-            DronePlan(
-                index=i,
-                role="leader" if i == 0 else "follower",
-                offset=(float(offsets[i, 0]), float(offsets[i, 1])),
-                samples=Samples.model_construct(  # built here from floats: no re-validation
-                    t=_r(t[k], 3),
-                    x=_r(pos[k, i, 0], 4),
-                    y=_r(pos[k, i, 1], 4),
-                    z=_r(z[k], 3),
-                    vx=_r(vel[k, i, 0], 4),
-                    vy=_r(vel[k, i, 1], 4),
-                    vz=_r(zeros[k], 1),
-                    ax=_r(acc[k, i, 0], 4),
-                    ay=_r(acc[k, i, 1], 4),
-                    az=_r(zeros[k], 1),
-                    yaw=_r(yaw[k], 4),
-                    spray=flags[k, i].tolist(),
-                    lon=_r(lon, 8),
-                    lat=_r(lat, 8),
-                ),
-                spray_segments=segments(t[k], flags[k, i]),
-                sortie_breaks=[round(b, 3) for b in breaks[i]],
-            )
-        )
+    drones = drone_plans(frame, t, pos, vel, acc, yaw, flags, k_end, offsets, h, breaks)
     metrics = PlanMetrics(
         path_length_m=[round(float(x), 2) for x in path_len],
         max_curvature_per_m=round(kappa, 4),
@@ -1011,6 +1029,121 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     )
 
 
+def share_at(grid: CoverageGrid, share: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """``share`` (ny, nx) at the cells of points ``xy`` (K, 2); 0 outside the grid."""
+    rc = grid.cell_of(xy)
+    ny, nx = grid.shape
+    inside = (rc[:, 0] >= 0) & (rc[:, 0] < ny) & (rc[:, 1] >= 0) & (rc[:, 1] < nx)
+    r, c = np.clip(rc[:, 0], 0, ny - 1), np.clip(rc[:, 1], 0, nx - 1)
+    return np.where(inside, share[r, c], 0.0)
+
+
+def lane_lines(heading: float, lane_starts: np.ndarray, lateral: np.ndarray) -> np.ndarray:
+    """Cross-track offsets (m, along the lanes' left normal) of every drone's line of every
+    lane: the strips re-fly legs are cut into."""
+    c, s = math.cos(heading), math.sin(heading)
+    left = np.array([-s, c])
+    pts = lane_starts[:, None, :] + lateral[None, :, None] * left
+    return np.unique(np.round(-pts[..., 0] * s + pts[..., 1] * c, 3))
+
+
+def refly_keep_off(clearance: float) -> float:
+    """How far re-fly legs end from an obstacle footprint: where transits may still reach."""
+    return clearance + REFLY_TRANSIT_MARGIN + 0.05
+
+
+def refly_legs(
+    field: Field,
+    params: PlanParams,
+    clearance: float,
+    grid: CoverageGrid,
+    count: np.ndarray,
+    heading: float,
+    lines: np.ndarray,
+    sprayable: shapely.Geometry,
+    min_area: float = 2.0,
+) -> tuple[list[refly.Leg], np.ndarray]:
+    """Re-fly legs over the cells ``count`` (passes per cell on ``grid``) leaves unsprayed:
+    lane-line legs on ``lines`` and obstacle contour legs; and the share of a spray disc
+    left unsprayed at each cell (``todo``), which decides where their pumps are on."""
+    keep_off = refly_keep_off(clearance)
+    footprints = field.obstacle_footprints()
+    allowed = sprayable.buffer(-1e-3)
+    if not footprints.is_empty:
+        allowed = allowed.difference(footprints.buffer(keep_off))
+    legs = refly.gap_legs(
+        grid, count, heading, params.spray_radius, allowed, lines=lines, min_area=min_area
+    )
+    # the share of the sprayable part of a spray disc left unsprayed, at any point: next to
+    # an obstacle or the field's edge much of the disc falls on ground nobody sprays,
+    # neither missed nor over-sprayed
+    sprayable_share = np.maximum(disc_share(grid, grid.sprayable, params.spray_radius), 1e-9)
+    todo = disc_share(grid, grid.sprayable & (count == 0), params.spray_radius) / sprayable_share
+    legs += refly.contour_legs(
+        [o.footprint for o in field.obstacles],
+        keep_off + REFLY_CONTOUR_OFFSET,
+        allowed,
+        lambda xy: share_at(grid, todo, xy) >= REFLY_GAIN,
+        first_region=max((lg.region for lg in legs), default=0) + 1,
+    )
+    return legs, todo
+
+
+def refly_transits(field: Field, clearance: float) -> refly.Transits:
+    """Straight or A* transits between re-fly legs, ``REFLY_TRANSIT_MARGIN`` beyond the
+    clearance, over the field's bounds plus 30 m."""
+    centres, radii = field.circles()
+    minx, miny, maxx, maxy = field.bounds
+    margin = 30.0
+    return refly.Transits(
+        field.obstacle_footprints(),
+        clearance + REFLY_TRANSIT_MARGIN,
+        (minx - margin, miny - margin, maxx + margin, maxy + margin),
+        (centres, radii),
+        [o.polygon for o in field.polygon_obstacles()],
+    )
+
+
+def fly_refly(
+    start: np.ndarray, legs: list[refly.Leg], transits: refly.Transits, params: PlanParams
+) -> refly.Extension:
+    """One drone over its re-fly legs from ``start`` (``refly.fly_legs`` at the plan's
+    speeds; contour legs under the planner's curvature-limited profile)."""
+    return refly.fly_legs(
+        start,
+        legs,
+        transits,
+        params.speed,
+        PROFILE_SHARE * params.max_accel,
+        params.dt,
+        params.v_max,
+        lambda pts, v: fly_path(pts, v, params.max_accel, params.dt),
+    )
+
+
+def refly_flags(
+    grid: CoverageGrid,
+    count: np.ndarray,
+    todo: np.ndarray,
+    ext: list[refly.Extension],
+    radius: float,
+) -> list[np.ndarray]:
+    """Pump flags along each drone's re-fly extension: straight legs where ``REFLY_GAIN`` of
+    the disc is unsprayed (``todo``), then contour legs where they still spray more missed
+    ground than sprayed ground (``refly.greedy_pump``, judged after every straight leg)."""
+    flags = [e.spray & ~e.contour & (share_at(grid, todo, e.pos) >= REFLY_GAIN) for e in ext]
+    if any(e.contour.any() for e in ext):
+        stamps = count.astype(np.int32)
+        for e, f in zip(ext, flags, strict=True):
+            for a, b in runs(f):
+                stamp_pass(grid, e.pos[a:b], radius, stamps)
+        covered = stamps >= 1
+        for e, f in zip(ext, flags, strict=True):
+            if (e.spray & e.contour).any():
+                f |= refly.greedy_pump(grid, covered, e.pos, e.spray & e.contour, radius)
+    return flags
+
+
 def with_refly(
     field: Field,
     params: PlanParams,
@@ -1033,53 +1166,14 @@ def with_refly(
     k_end = np.full(params.drones, len(t) - 1)
     grid = CoverageGrid.from_region(field.sprayable(), REFLY_RESOLUTION)
     count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)
-    keep_off = clearance + REFLY_TRANSIT_MARGIN + 0.05  # legs end where transits may reach
-    footprints = field.obstacle_footprints()
-    allowed = sprayable.buffer(-1e-3)
-    if not footprints.is_empty:
-        allowed = allowed.difference(footprints.buffer(keep_off))
-    heading = lanes.heading
-    c, s = math.cos(heading), math.sin(heading)
-    left = np.array([-s, c])
     starts = np.array([ln.start for ln in lanes.lanes])  # (L, 2) band centre line points
-    pts = starts[:, None, :] + lateral[None, :, None] * left  # every drone's line of every lane
-    lines = np.unique(np.round(-pts[..., 0] * s + pts[..., 1] * c, 3))
-    legs = refly.gap_legs(grid, count, heading, params.spray_radius, allowed, lines=lines)
-
-    def share_at(share: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        rc = grid.cell_of(xy)
-        ny, nx = grid.shape
-        inside = (rc[:, 0] >= 0) & (rc[:, 0] < ny) & (rc[:, 1] >= 0) & (rc[:, 1] < nx)
-        r, c = np.clip(rc[:, 0], 0, ny - 1), np.clip(rc[:, 1], 0, nx - 1)
-        return np.where(inside, share[r, c], 0.0)
-
-    # the share of a spray disc the main passes left unsprayed, at any point
-    todo = disc_share(grid, grid.sprayable & (count == 0), params.spray_radius)
-    # contour legs are judged on the sprayable part of the disc only: next to an obstacle
-    # much of the disc falls on ground nobody sprays, neither missed nor over-sprayed
-    sprayable_share = np.maximum(disc_share(grid, grid.sprayable, params.spray_radius), 1e-9)
-    legs += refly.contour_legs(
-        [o.footprint for o in field.obstacles],
-        keep_off + REFLY_CONTOUR_OFFSET,
-        allowed,
-        lambda xy: share_at(todo / sprayable_share, xy) >= REFLY_GAIN,
-        first_region=max((lg.region for lg in legs), default=0) + 1,
-    )
+    lines = lane_lines(lanes.heading, starts, lateral)
+    legs, todo = refly_legs(field, params, clearance, grid, count, lanes.heading, lines, sprayable)
     if not legs:
         return t, pos, vel, acc, flags, k_end
 
-    centres, radii = field.circles()
-    minx, miny, maxx, maxy = field.bounds
-    margin = 30.0
-    transits = refly.Transits(
-        footprints,
-        clearance + REFLY_TRANSIT_MARGIN,
-        (minx - margin, miny - margin, maxx + margin, maxy + margin),
-        (centres, radii),
-        [o.polygon for o in field.polygon_obstacles()],
-    )
+    transits = refly_transits(field, clearance)
     ends = pos[-1]
-    a_t = PROFILE_SHARE * params.max_accel
     shares = refly.assign(legs, ends)
     attempts = [shares]
     if sum(1 for sh in shares if sh) > 1:
@@ -1087,19 +1181,7 @@ def with_refly(
         attempts.append([legs if i == best else [] for i in range(params.drones)])
     for share in attempts:
         try:
-            ext = [
-                refly.fly_legs(
-                    ends[i],
-                    share[i],
-                    transits,
-                    params.speed,
-                    a_t,
-                    params.dt,
-                    params.v_max,
-                    lambda pts, v: fly_path(pts, v, params.max_accel, params.dt),
-                )
-                for i in range(params.drones)
-            ]
+            ext = [fly_refly(ends[i], share[i], transits, params) for i in range(params.drones)]
         except NoPathError:
             continue
         if max(len(e.pos) for e in ext) == 0:
@@ -1116,26 +1198,14 @@ def with_refly(
         a2 = np.concatenate([acc, np.zeros((extra, *acc.shape[1:]))])
         f2 = np.concatenate([flags, np.zeros((extra, flags.shape[1]), bool)])
         ends_k = k_end.copy()
+        pumps = refly_flags(grid, count, todo, ext, params.spray_radius)
         for i, e in enumerate(ext):
             m, d = len(e.pos), k0 + starts[i]
             if m:
                 p2[d : d + m, i], v2[d : d + m, i], a2[d : d + m, i] = e.pos, e.vel, e.acc
                 p2[d + m :, i] = e.pos[-1]
-                straight = e.spray & ~e.contour
-                f2[d : d + m, i] = straight & (share_at(todo, e.pos) >= REFLY_GAIN)
+                f2[d : d + m, i] = pumps[i]
                 ends_k[i] = d + m - 1
-        if any(e.contour.any() for e in ext):
-            # contour legs spray what the main passes and the straight legs both left
-            count2 = passes_per_cell(
-                grid, list(p2.transpose(1, 0, 2)), list(f2.T), params.spray_radius
-            )
-            covered = count2 >= 1
-            for i, e in enumerate(ext):
-                d = k0 + starts[i]
-                if (e.spray & e.contour).any():
-                    f2[d : d + len(e.pos), i] |= refly.greedy_pump(
-                        grid, covered, e.pos, e.spray & e.contour, params.spray_radius
-                    )
         clear = float(obstacle_clearance(field, p2[k0:]).min()) if field.obstacles else math.inf
         sep = closest_pair(p2)[0] if params.drones > 1 else math.inf
         if clear < clearance - 0.05 or sep < effective_apf(params).separation - 0.05:

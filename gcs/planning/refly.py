@@ -127,6 +127,52 @@ def contour_legs(
     return legs
 
 
+def missed_regions(
+    grid: CoverageGrid,
+    count: np.ndarray,
+    heading: float,
+    min_area: float = 2.0,
+    min_width: float = 0.4,
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """The missed regions worth a leg: connected unsprayed sprayable cells of ``min_area`` m²
+    or more and on average ``min_width`` m wide across ``heading`` (a sliver along a lane
+    edge costs a whole swath of over-spray to close; it is left). Each as (label, along,
+    across): its cells' centres in the lane frame [m]."""
+    missed = grid.sprayable & (count == 0)
+    labels, n = ndimage.label(missed, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return []
+    areas = ndimage.sum_labels(missed, labels, index=np.arange(1, n + 1)) * grid.cell_area
+    c, s = math.cos(heading), math.sin(heading)
+    rows, cols = np.nonzero(labels)
+    lab = labels[rows, cols]
+    x = grid.origin[0] + (cols + 0.5) * grid.resolution
+    y = grid.origin[1] + (rows + 0.5) * grid.resolution
+    along, across = x * c + y * s, -x * s + y * c
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(1, n + 2))
+    out = []
+    for region in np.flatnonzero(areas >= min_area) + 1:
+        sel = order[bounds[region - 1] : bounds[region]]
+        a, b = along[sel], across[sel]
+        if areas[region - 1] / (float(a.max() - a.min()) + grid.resolution) < min_width:
+            continue
+        out.append((int(region), a, b))
+    return out
+
+
+def missed_area(
+    grid: CoverageGrid,
+    count: np.ndarray,
+    heading: float,
+    min_area: float = 2.0,
+    min_width: float = 0.4,
+) -> float:
+    """Area [m²] of the :func:`missed_regions`: what re-fly legs can close."""
+    regions = missed_regions(grid, count, heading, min_area, min_width)
+    return sum(len(a) for _, a, _ in regions) * grid.cell_area
+
+
 def gap_legs(
     grid: CoverageGrid,
     count: np.ndarray,
@@ -139,26 +185,10 @@ def gap_legs(
     lines: np.ndarray | None = None,
 ) -> list[Leg]:
     """Straight legs along ``heading`` covering the missed regions (see the module docstring)."""
-    missed = grid.sprayable & (count == 0)
-    labels, n = ndimage.label(missed, structure=np.ones((3, 3), bool))
-    if n == 0:
-        return []
-    areas = ndimage.sum_labels(missed, labels, index=np.arange(1, n + 1)) * grid.cell_area
-    c, s = math.cos(heading), math.sin(heading)
-    rows, cols = np.nonzero(labels)
-    lab = labels[rows, cols]
-    x = grid.origin[0] + (cols + 0.5) * grid.resolution
-    y = grid.origin[1] + (rows + 0.5) * grid.resolution
-    along, across = x * c + y * s, -x * s + y * c
     legs: list[Leg] = []
     half = 0.5 * grid.resolution
-    for region in np.flatnonzero(areas >= min_area) + 1:
-        sel = lab == region
-        a, b = along[sel], across[sel]
-        # a sliver along a lane edge (mean width < min_width) costs a whole swath of
-        # over-spray to close; leave it
-        if areas[region - 1] / (float(a.max() - a.min()) + grid.resolution) < min_width:
-            continue
+    c, s = math.cos(heading), math.sin(heading)
+    for region, a, b in missed_regions(grid, count, heading, min_area, min_width):
         lo, hi = float(b.min()) - half, float(b.max()) + half
         if lines is not None and len(lines):
             # the main passes' own lane lines: a leg's swath is then exactly its lane's strip
@@ -406,5 +436,7 @@ __all__ = [
     "fly_legs",
     "gap_legs",
     "greedy_pump",
+    "missed_area",
+    "missed_regions",
     "trapezoid",
 ]
