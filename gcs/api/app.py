@@ -525,8 +525,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise HTTPException(422, {
                     "detail": f"vehicle {vid!r} is not configured (known: {sorted(known)})",
                     "location": f"vehicle_ids.{k}"})  # fmt: skip
-        config = {"control": body.control, "hold_for_refill": body.hold_for_refill,
-                  "wind_limit_m_s": body.wind_limit_m_s, "wind_m_s": body.wind_m_s}  # fmt: skip
+        config = body.model_dump(exclude={"plan_id", "vehicle_ids"})
         rec = store(request).create_mission(body.plan_id, body.vehicle_ids, config)
         return _mission_out(rec, service(request))
 

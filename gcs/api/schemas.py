@@ -138,6 +138,17 @@ class MissionCreate(Strict):
     wind_m_s: float | None = Field(
         None, ge=0, le=60, description="wind measured on the field [m/s], if known"
     )
+    refly_target_missed_pct: float | None = Field(
+        None,
+        ge=0,
+        le=100,
+        description="after the main passes, re-fly what the as-applied map shows missed until "
+        "missed ≤ this share [%] (gcs.planning.gaps); null: no re-fly",
+    )
+    refly_max_rounds: int = Field(2, ge=1, le=10, description="re-fly rounds at most")
+    refly_min_area_m2: float = Field(
+        1.0, gt=0, le=10_000, description="missed regions smaller than this are left [m²]"
+    )
 
 
 class MissionVehicleOut(BaseModel):

@@ -217,9 +217,11 @@ class LiveFigures:
 
 
 def _segment_tree(path: np.ndarray, on: np.ndarray | None) -> shapely.STRtree | None:
-    """STRtree of the polyline's segments (only the runs with ``on`` if given); None if empty."""
+    """STRtree of the polyline's segments (only the runs with ``on`` if given; all-NaN rows
+    split it into polylines); None if empty."""
     xy = path[:, :2]
-    spans = [(0, len(xy))] if on is None else runs(on)
+    finite = np.isfinite(xy).all(axis=1)  # an all-NaN row separates two polylines
+    spans = runs(finite if on is None else finite & on)
     geoms = []
     for a, b in spans:
         if b - a == 1:
@@ -379,7 +381,8 @@ class LiveCoverage:
             arr = np.asarray(p, dtype=float)
             if arr.ndim != 2 or arr.shape[1] not in (2, 3) or len(arr) == 0:
                 raise ValueError(f"planned path of vehicle {v} must be (n, 2|3), got {arr.shape}")
-            if not np.isfinite(arr[:, :2]).all():
+            gap = np.isnan(arr[:, :2]).all(axis=1)  # separators (see add_planned_path)
+            if not (np.isfinite(arr[:, :2]).all(axis=1) | gap).all() or gap.all():
                 raise ValueError(f"planned path of vehicle {v} has non-finite coordinates")
             paths[v] = arr[:, :2].copy()
             f = None if planned_spray is None else planned_spray[v]
@@ -405,6 +408,35 @@ class LiveCoverage:
         self._pend: list[list[tuple[float, float, bool]]] = [[] for _ in range(n)]
         self._pend_arr: list[list[np.ndarray]] = [[] for _ in range(n)]  # (m, 3): x, y, on
         self._pend_n = [0] * n
+
+    def add_planned_path(
+        self, vehicle: int, path: npt.ArrayLike, spray: npt.ArrayLike | None = None
+    ) -> None:
+        """Add a polyline (n, 2|3) to vehicle's planned path (a gap re-fly flown after its
+        share): from now on deviation is measured from the nearer of the two. Kept apart
+        from the plan by an all-NaN row, so no segment joins them."""
+        v = self._vehicle(vehicle)
+        self._flush(v)
+        arr = np.asarray(path, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] not in (2, 3) or len(arr) == 0:
+            raise ValueError(f"planned path of vehicle {v} must be (n, 2|3), got {arr.shape}")
+        if not np.isfinite(arr[:, :2]).all():
+            raise ValueError(f"planned path of vehicle {v} has non-finite coordinates")
+        flags = np.zeros(len(arr), bool) if spray is None else np.asarray(spray, bool).ravel()
+        if flags.shape != (len(arr),):
+            raise ValueError(f"{flags.size} spray flags for {len(arr)} path points")
+        old_xy, old_on = self._plan_xy[v], self._plan_on[v]
+        if old_xy is None:
+            xy, on = arr[:, :2].copy(), flags
+        else:
+            xy = np.vstack([old_xy, np.full((1, 2), np.nan), arr[:, :2]])
+            if old_on is None:
+                old_on = np.zeros(len(old_xy), bool)
+            on = np.concatenate([old_on, [False], flags])
+        self._plan_xy[v], self._plan_on[v] = xy, on
+        self._tree[v] = _segment_tree(xy, None)
+        self._spray_tree[v] = _segment_tree(xy, on)
+        self._has_spray_plan = True
 
     # -- properties ---------------------------------------------------------------------------
 

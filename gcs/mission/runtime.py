@@ -157,6 +157,10 @@ class MissionConfig:
     pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
     pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
     failsafe: FailsafeChoice = field(default_factory=FailsafeChoice)
+    # gap re-fly after the main passes (the service's, gcs.planning.gaps); None: none
+    refly_target_missed_pct: float | None = None
+    refly_max_rounds: int = 2
+    refly_min_area_m2: float = 1.0  # smaller missed regions are left
 
 
 @dataclass

@@ -13,6 +13,10 @@ server's asyncio loop; the database (:class:`gcs.store.Store`, blocking) is call
   writes what changed to the store once a second: vehicle phases, new events, each vehicle's
   progress τᵢ as its breakpoint (so a service restart can resume every vehicle where it was),
   and a coverage snapshot every 10 s. At the end it writes the report (the paper's table).
+  With ``refly_target_missed_pct``, the main passes are followed by gap re-fly rounds
+  (:mod:`gcs.planning.gaps`): each a runtime of its own over the vehicles it needs, its
+  paths added to the map's plan for the deviation; the store keeps the main plan's
+  progress (a resume flies the plan, not a re-fly), closed once the target is met.
 - :class:`TelemetryFeed`: WebSocket fan-out. A frame of every vehicle's state at
   ``ws_rate_hz`` (≤ 10 Hz) and each mission event go into a bounded queue per client (oldest
   dropped when a client is slow), so no client can slow the flight loop or another client.
@@ -38,6 +42,7 @@ from gcs.mission.preflight import PreflightError
 from gcs.mission.runtime import MissionConfig, MissionRuntime, wait_for
 from gcs.mission.state import Phase
 from gcs.planning.field import Field
+from gcs.planning.gaps import FleetState, closable_missed_m2, plan_gap_refly
 from gcs.planning.plan import Plan
 from gcs.store import NewEvent, Store
 from gcs.vehicle.link import LinkError, VehicleLink
@@ -223,6 +228,17 @@ class ActiveMission:
     transitions_seen: int = 0
     phases: list[str] = field(default_factory=list)
     state: str = "preflight"
+    main_runtime: MissionRuntime | None = None  # the main passes (``runtime`` while re-flying)
+    refly: list[dict[str, Any]] = field(default_factory=list)  # one entry per re-fly round
+
+    def __post_init__(self) -> None:
+        if self.main_runtime is None:
+            self.main_runtime = self.runtime
+
+    @property
+    def main(self) -> MissionRuntime:
+        assert self.main_runtime is not None
+        return self.main_runtime
 
 
 class MissionService:
@@ -371,6 +387,8 @@ class MissionService:
             final = "aborted" if rt.aborted else "completed"
             if all(r.phase == Phase.FAILED for i, r in enumerate(rt.runs) if i in rt.active):
                 final = "failed"
+            if final == "completed":
+                await self._gap_refly(am)
             await self._finish(am, final)
         except PreflightError as e:
             await self._finish(am, "failed", f"preflight refused: {e}")
@@ -379,6 +397,133 @@ class MissionService:
         except Exception as e:
             log.exception("mission %s failed", am.id)
             await self._finish(am, "failed", f"mission failed: {e}")
+
+    async def _note(self, am: ActiveMission, text: str, kind: str = "info") -> None:
+        """A mission event of the service's own (not of a runtime)."""
+        await asyncio.to_thread(self.store.add_event, am.id, kind, text, data=None)
+        self.feed.publish({"type": "event", "mission": am.id, "kind": kind, "text": text})
+
+    def fleet_state(self, am: ActiveMission) -> FleetState:
+        """Where each of the mission's vehicles is, whether it can fly a re-fly (connected,
+        landed after the main passes, not lost or failed, battery and tank over the
+        preflight's minimums) and the spray it has above the tank reserve."""
+        main, cfg = am.main, am.main.cfg
+        n = len(am.vehicle_ids)
+        pos = np.zeros((n, 2))
+        can = [False] * n
+        left = np.full(n, np.nan)
+        for i, vid in enumerate(am.vehicle_ids):
+            link = self.pool.links.get(vid)
+            if link is None:
+                continue
+            s = link.state()
+            if math.isfinite(s.lat):
+                pos[i] = s.enu[:2]
+            if math.isfinite(s.tank_l):
+                left[i] = s.tank_l - am.plan.params.tank_reserve_l
+            r = main.runs[i]
+            can[i] = (
+                i in main.active
+                and bool(self.pool.connected.get(vid))
+                and math.isfinite(s.lat)
+                and r.phase == Phase.LANDED
+                and not r.lost
+                and not (math.isfinite(s.battery_pct) and s.battery_pct < cfg.min_battery_pct)
+                and not (cfg.require_tank and math.isfinite(s.tank_l) and s.tank_l < cfg.min_tank_l)
+            )
+        return FleetState(position=pos, can_fly=can, spray_left_l=left)
+
+    def closable_m2(self, am: ActiveMission) -> float:
+        """Missed area in regions a re-fly would fly (not slivers between swaths) [m²]."""
+        cfg = am.main.cfg
+        return closable_missed_m2(
+            am.plan, am.coverage.grid, am.coverage.passes, cfg.refly_min_area_m2
+        )
+
+    async def _gap_refly(self, am: ActiveMission) -> None:
+        """After the main passes, re-fly what the as-applied map shows missed
+        (:mod:`gcs.planning.gaps`), round after round, until missed ≤ the mission's
+        ``refly_target_missed_pct``, no region of ``refly_min_area_m2`` is left that a
+        vehicle with spray can fly, ``refly_max_rounds`` are flown, or the operator aborts a
+        round (its vehicles go home; the mission still completes: the main passes are
+        done). Each round is a runtime of its own over the vehicles it needs."""
+        cfg = am.main.cfg
+        target = cfg.refly_target_missed_pct
+        if target is None:
+            return
+        for k in range(1, cfg.refly_max_rounds + 1):
+            before = am.coverage.coverage()
+            if before.missed_pct <= target:
+                await self._note(
+                    am, f"gap re-fly: missed {before.missed_pct:.2f} % is within the "
+                    f"{target:g} % target"
+                )  # fmt: skip
+                break
+            g = await asyncio.to_thread(
+                plan_gap_refly,
+                am.field,
+                am.plan,
+                am.coverage.grid,
+                np.array(am.coverage.passes),
+                self.fleet_state(am),
+                cfg.refly_min_area_m2,
+            )
+            if g is None:
+                await self._note(
+                    am, f"gap re-fly: missed {before.missed_pct:.2f} % (target {target:g} %), "
+                    f"but no missed region of {cfg.refly_min_area_m2:g} m² or more yields a "
+                    "leg a vehicle with spray left can fly"
+                )  # fmt: skip
+                break
+            for why in g.left:
+                await self._note(am, f"gap re-fly {k}: left unflown: {why}", "fault")
+            names = ", ".join(am.vehicle_ids[i] for i in g.flyers)
+            await self._note(
+                am, f"gap re-fly {k}: {g.gap_m2:.1f} m² missed ({before.missed_pct:.2f} %, "
+                f"target {target:g} %): {g.legs} legs by {names}, predicted missed "
+                f"{g.plan.metrics.predicted_missed_pct:.2f} %"
+            )  # fmt: skip
+            links = [
+                self.pool.links.get(vid) if i in g.flyers else None
+                for i, vid in enumerate(am.vehicle_ids)
+            ]
+            rt = MissionRuntime(g.plan, links, cfg, start_at=dict.fromkeys(g.flyers, 0.0))
+            await self._sync(am)  # the previous runtime's last events, before the switch
+            for i in g.flyers:
+                tr = rt.trajectories[i]
+                am.coverage.add_planned_path(i, tr.position, tr.spray)
+            am.runtime, am.events_seen, am.transitions_seen = rt, 0, 0
+            entry: dict[str, Any] = {
+                "round": k,
+                "closable_before_m2": round(self.closable_m2(am), 2),
+                "vehicles": [am.vehicle_ids[i] for i in g.flyers],
+                "legs": g.legs,
+                "gap_m2": round(g.gap_m2, 2),
+                "missed_before_pct": round(before.missed_pct, 3),
+                "over_sprayed_before_pct": round(before.over_sprayed_pct, 3),
+                "predicted_missed_pct": g.plan.metrics.predicted_missed_pct,
+                "left": g.left,
+            }
+            am.refly.append(entry)
+            try:
+                await rt.preflight()
+                await rt.fly()
+            except PreflightError as e:
+                await self._note(am, f"gap re-fly {k} refused: {e}", "fault")
+                break
+            finally:
+                await self._sync(am)
+                after = am.coverage.coverage()
+                entry["missed_after_pct"] = round(after.missed_pct, 3)
+                entry["over_sprayed_after_pct"] = round(after.over_sprayed_pct, 3)
+                entry["closable_after_m2"] = round(self.closable_m2(am), 2)
+            if rt.aborted:
+                await self._note(am, f"gap re-fly {k} stopped by the operator")
+                break
+        if am.refly and am.coverage.coverage().missed_pct <= target:
+            # the field is done: nothing of the main passes' open breakpoints is left to fly
+            done = [{**self.progress_of(am, i), "remaining": False} for i in am.main.active]
+            await asyncio.to_thread(self.store.set_breakpoints, am.id, done)
 
     async def _finish(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         if am.observer is not None:
@@ -468,8 +613,9 @@ class MissionService:
                 await asyncio.to_thread(
                     self.store.update_vehicle, am.id, i, phase=str(r.phase), lost=r.lost
                 )
-        progress = [self.progress_of(am, i) for i in rt.active]
-        await asyncio.to_thread(self.store.set_breakpoints, am.id, progress)
+        if rt is am.main:  # a re-fly's progress is not the plan's (a resume flies the plan)
+            progress = [self.progress_of(am, i) for i in rt.active]
+            await asyncio.to_thread(self.store.set_breakpoints, am.id, progress)
         if am.state in ("running", "paused"):
             want = "paused" if rt.paused else "running"
             if want != am.state:
@@ -477,7 +623,7 @@ class MissionService:
 
     def progress_of(self, am: ActiveMission, i: int) -> dict[str, Any]:
         """Where vehicle i stands in its share: τᵢ and whether the rest is still to fly."""
-        rt = am.runtime
+        rt = am.main
         r = rt.runs[i]
         bp = rt.open_breakpoint.get(i)
         tau = bp.mission_time if bp is not None else rt.tau_of(i)
@@ -501,11 +647,13 @@ class MissionService:
     def report(self, am: ActiveMission) -> dict[str, Any]:
         """The paper's table for this flight."""
         figs = self.coverage_figures(am)
+        main = am.main
         return {
             **figs,
-            "stream": am.runtime.stats.summary(),
-            "phases": [str(am.runtime.runs[i].phase) for i in am.runtime.active],
-            "breakpoints": [asdict(b) for b in am.runtime.breakpoints],
+            "stream": main.stats.summary(),
+            "phases": [str(main.runs[i].phase) for i in main.active],
+            "breakpoints": [asdict(b) for b in main.breakpoints],
+            "refly": am.refly,
             "predicted": {
                 "missed_pct": am.plan.metrics.predicted_missed_pct,
                 "over_sprayed_pct": am.plan.metrics.predicted_over_sprayed_pct,

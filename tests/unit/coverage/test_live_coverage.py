@@ -372,6 +372,34 @@ def test_deviation_of_an_offset_track() -> None:
     assert fig.spray_deviation is None
 
 
+def test_a_re_fly_path_added_to_the_plan_is_measured_and_survives_a_snapshot() -> None:
+    main = np.array([(0, 5), (40, 5)], float)
+    cov = LiveCoverage(
+        box(0, 0, 40, 20), spray_radius=R, n_vehicles=1, planned_paths=[main],
+        planned_spray=[[True, True]],
+    )  # fmt: skip
+    xs = np.linspace(0, 40, 201)
+    cov.add_many(0, xs / SPEED, np.column_stack([xs, np.full_like(xs, 5.2)]), True)
+    # the re-fly: a leg along y = 15, flown 0.4 m off; no segment joins it to the plan
+    cov.add_planned_path(0, np.array([(40, 15, 3), (0, 15, 3)], float), [True, True])
+    t0 = 40 / SPEED + 10
+    cov.add_many(0, t0 + xs / SPEED, np.column_stack([xs[::-1], np.full_like(xs, 15.4)]), True)
+    fig = cov.figures()
+    assert fig.deviation.max_m == pytest.approx(0.4, abs=0.01)
+    assert fig.spray_deviation.max_m == pytest.approx(0.4, abs=0.01)
+    # a point between the two paths is far from both (it would be 0 on a joining segment)
+    cov.add(0, t0 + 20, (20, 10), True)
+    assert cov.figures().deviation.max_m == pytest.approx(5.0, abs=0.01)
+    back = LiveCoverage.restore(cov.snapshot())
+    back.add(0, t0 + 21, (10, 14.0), True)
+    assert back.figures().deviation.max_m == pytest.approx(5.0, abs=0.01)
+    assert back.figures().deviation.samples == cov.figures().deviation.samples + 1
+    with pytest.raises(ValueError, match="non-finite"):
+        cov.add_planned_path(0, [(0, np.nan)])
+    with pytest.raises(ValueError, match="2 spray flags for 1 path points"):
+        cov.add_planned_path(0, [(0, 1)], [True, False])
+
+
 def test_spray_deviation_measures_against_the_planned_pump_on_part() -> None:
     path = np.array([(0, 5), (40, 5), (40, 15), (0, 15)], float)
     spray = np.array([True, True, False, False])  # only the first lane sprays

@@ -1,0 +1,70 @@
+"""Gap re-fly at run time (#9), over REST with gcs.sim vehicles: a vehicle's tank runs dry
+mid-lane, the main passes end with its share half flown, and the service re-flies what the
+as-applied map shows missed with the vehicle that still has spray, until missed ≤ 0.1 %."""
+
+from __future__ import annotations
+
+import time
+
+
+def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> None:
+    gcs = live_gcs(2)
+    lat, lon = gcs.fleet.config.home_of(0)
+    field = gcs.post(
+        "/fields",
+        {
+            "name": "refly",
+            "local": {
+                "origin": {"lon": lon, "lat": lat},
+                "exterior": [[0, 5], [40, 5], [40, 25], [0, 25]],
+            },
+        },
+    )
+    params = {"drones": 2, "spray_radius": 2.5, "speed": 4.0}
+    plan = gcs.post("/plans", {"field_id": field["id"], "params": params})
+    ids = [v["id"] for v in gcs.get("/vehicles")]
+    mission = gcs.post(
+        "/missions",
+        {"plan_id": plan["id"], "vehicle_ids": ids, "refly_target_missed_pct": 0.1},
+    )
+    mid = mission["id"]
+    gcs.post(f"/missions/{mid}/start", status=202)
+    gcs.poll(
+        lambda: gcs.get(f"/missions/{mid}")["vehicles"][0]["phase"] == "spraying",
+        120,
+        "vehicle 0 spraying",
+    )
+    time.sleep(4.0)  # 12 s of mission time into its share
+    gcs.fleet.refill(0, tank_l=0.0)  # dry: breakpoint, home
+    final = gcs.poll(
+        lambda: (
+            (m := gcs.get(f"/missions/{mid}"))["state"] in ("completed", "aborted", "failed") and m
+        ),
+        240,
+        "mission finished",
+        0.5,
+    )
+    assert final["state"] == "completed", final
+    assert [v["phase"] for v in final["vehicles"]] == ["landed"] * 2
+    report = gcs.get(f"/missions/{mid}/report")
+    assert report["breakpoints"] and report["breakpoints"][0]["reason"].startswith("tank empty")
+    rounds = report["refly"]
+    assert rounds, report
+    first = rounds[0]
+    # the gap is vehicle 0's unflown share: flown by vehicle 1, the one with spray left
+    assert first["vehicles"] == [ids[1]], rounds
+    assert first["missed_before_pct"] > 5.0 and first["closable_before_m2"] > 100.0, rounds
+    # Every missed region a leg can close is closed: what is left of the missed area is
+    # slivers between neighbouring swaths (tracking error), below the re-fly's width rule.
+    assert rounds[-1]["closable_after_m2"] <= 0.001 * report["sprayable_m2"], rounds
+    assert report["missed_pct"] <= 3.0, (report["missed_pct"], rounds)
+    assert rounds[-1]["missed_after_pct"] == round(report["missed_pct"], 3)
+    page = gcs.get(f"/missions/{mid}/events", params={"limit": 1000})
+    events = [e["text"] for e in page["items"]]
+    assert any(t.startswith("gap re-fly 1:") and ids[1] in t for t in events), events
+    # the field is done: a resume finds nothing left to fly
+    r = gcs.http.post(f"/api/v1/missions/{mid}/resume")
+    assert r.status_code == 409, r.text
+    # the re-fly samples are measured against the re-fly path: the deviation stays small
+    assert 0 < report["deviation"]["max_m"] < 1.5
+    print(rounds, report["missed_pct"], report["over_sprayed_pct"])
