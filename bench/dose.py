@@ -14,7 +14,10 @@ over-dosed (> 110 %), the mean dose, missed and over-sprayed %, and the operatio
    ``bench/tracking.py``, seed 7), the flow scaled with the *flown* ground speed, beside the
    constant flow on the same tracks;
 3. the plan with gap re-fly legs (``PlanParams.refly_gaps``) flown exactly, speed-scaled: the
-   dose after re-fly (the legs start and end at rest, where the pump follows the speed down).
+   dose after re-fly (the legs start and end at rest, where the pump follows the speed down);
+4. the closed-loop flight of row 2 re-flown at run time from its as-applied map
+   (:mod:`gcs.planning.gaps`, as the service does with ``refly_target_missed_pct``), the
+   re-fly flown in closed loop too: missed and dose after up to two rounds.
 
 Operation time in the dose table is the spray phase (no take-off, transit or landing). A
 second table gives the planned sorties (:mod:`gcs.planning.sorties`) for the simulated
@@ -41,6 +44,7 @@ from gcs.control.closed_loop import simulate
 from gcs.coverage.live import LiveCoverage
 from gcs.planning import dose
 from gcs.planning.field import Field, load_field_spec
+from gcs.planning.gaps import FleetState, plan_gap_refly
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.planner import plan_field
 
@@ -67,19 +71,29 @@ def flows(plan: Plan, speed: np.ndarray, spray: np.ndarray, scaled: bool) -> np.
     return np.where(spray, frac * p.pump_flow_max_l_min, 0.0)
 
 
+Track = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # t, xy, velocity xy, spray
+
+
+def feed(cov: LiveCoverage, plan: Plan, tracks: dict[int, Track], scaled: bool) -> None:
+    """Drone v's track into the map, its pump flow from its speed (scaled) or constant."""
+    for v, (t, xy, vel, spray) in tracks.items():
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        on = spray & (flows(plan, speed, spray, scaled) > 0)
+        cov.add_many(v, t, xy, on, flow_l_min=flows(plan, speed, spray, scaled), speed_m_s=speed)
+
+
 def row(
     label: str,
     field: Field,
     plan: Plan,
-    tracks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    tracks: list[Track],
     scaled: bool,
+    cov: LiveCoverage | None = None,
 ) -> dict[str, Any]:
-    """One row: ``tracks`` per drone (t, xy, velocity xy, spray)."""
-    cov = LiveCoverage.from_plan(plan, field.sprayable(), resolution=RESOLUTION)
-    for v, (t, xy, vel, spray) in enumerate(tracks):
-        speed = np.hypot(vel[:, 0], vel[:, 1])
-        on = spray & (flows(plan, speed, spray, scaled) > 0)
-        cov.add_many(v, t, xy, on, flow_l_min=flows(plan, speed, spray, scaled), speed_m_s=speed)
+    """One row: ``tracks`` per drone (t, xy, velocity xy, spray), into ``cov`` if given."""
+    if cov is None:
+        cov = LiveCoverage.from_plan(plan, field.sprayable(), resolution=RESOLUTION)
+        feed(cov, plan, dict(enumerate(tracks)), scaled)
     f = cov.figures()
     d = f.dose
     assert d is not None
@@ -93,6 +107,42 @@ def row(
         "over_sprayed_pct": f.coverage.over_sprayed_pct,
         "spray_phase_s": max(float(tr[0][-1]) for tr in tracks),
     }
+
+
+def run_time_refly(
+    field: Field, plan: Plan, flown: list[Track], config: Any, rounds: int = 2
+) -> dict[str, Any]:
+    """The closed-loop flight's as-applied map re-flown (:mod:`gcs.planning.gaps`, what the
+    service does after the main passes), each round flown closed loop too, every drone
+    starting where its share ended: the row after ``rounds`` rounds (or fewer, once no
+    region is worth a leg). Its time is the main passes' plus each round's span."""
+    cov = LiveCoverage.from_plan(plan, field.sprayable(), resolution=RESOLUTION)
+    feed(cov, plan, dict(enumerate(flown)), True)
+    where = np.array([tr[1][-1] for tr in flown])
+    t_end = max(float(tr[0][-1]) for tr in flown)
+    span = t_end
+    flown_rounds = 0
+    for _ in range(rounds):
+        fleet = FleetState(where, [True] * len(where), np.full(len(where), np.nan))
+        g = plan_gap_refly(field, plan, cov.grid, np.array(cov.passes), fleet)
+        if g is None:
+            break
+        trajs = g.plan.trajectories()
+        res = simulate([trajs[i] for i in g.flyers], config)
+        t0 = span + 30.0  # a gap in time: the re-fly is a pass of its own
+        tracks = {}
+        for j, i in enumerate(g.flyers):
+            cov.add_planned_path(i, trajs[i].position, trajs[i].spray)
+            tracks[i] = (t0 + res.t, res.position[j, :, :2], res.velocity[j, :, :2], res.spray[j])
+            where[i] = res.position[j, -1, :2]
+        feed(cov, plan, tracks, True)
+        span += float(res.t[-1])
+        flown_rounds += 1
+    label = f"closed loop SMC, run-time re-fly ({flown_rounds} round{'s' * (flown_rounds != 1)})"
+    out = row(label, field, plan, flown, True, cov)
+    out["refly_rounds"] = flown_rounds
+    out["spray_phase_s"] = span
+    return out
 
 
 def planned_tracks(plan: Plan) -> list[tuple[np.ndarray, ...]]:
@@ -124,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
         row("with re-fly legs, flown exactly, speed-scaled", field, refly, planned_tracks(refly),
             True),
     ]  # fmt: skip
+    rows.append(run_time_refly(field, plan, flown, configs["SMC tuned, mass ff"]))
     # sorties: the tank the simulated vehicles carry, and a smaller one
     sortie_rows = []
     for tank in (10.0, 4.0):
@@ -144,25 +195,25 @@ def main(argv: list[str] | None = None) -> int:
         f"(pump {plan.params.pump_flow_min_l_min:g}–{plan.params.pump_flow_max_l_min:g} l/min)"
     )
     head = (
-        f"{'row':46} {'±10 %':>7} {'under':>7} {'over':>7} {'mean':>7} {'missed':>7} "
+        f"{'row':50} {'±10 %':>7} {'under':>7} {'over':>7} {'mean':>7} {'missed':>7} "
         f"{'oversp':>7} {'spray s':>8}"
     )
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
-            f"{r['row']:46} {r['within_10pct']:7.2f} {r['under_pct']:7.2f} "
+            f"{r['row']:50} {r['within_10pct']:7.2f} {r['under_pct']:7.2f} "
             f"{r['over_dosed_pct']:7.2f} {r['mean_l_ha']:7.2f} {r['missed_pct']:7.3f} "
             f"{r['over_sprayed_pct']:7.3f} {r['spray_phase_s']:8.1f}"
         )
     print("-" * len(head))
     print("shares of the sprayable area, %; mean dose l/ha over the sprayed area")
     print()
-    print(f"{'sorties (planned, refill ' + str(int(plan.params.refill_s)) + ' s)':46} "
+    print(f"{'sorties (planned, refill ' + str(int(plan.params.refill_s)) + ' s)':50} "
           f"{'stops':>6} {'op time s':>10} {'no tank limit':>14}")  # fmt: skip
     for r in sortie_rows:
         print(
-            f"{r['row']:46} {r['refill_stops']:6d} {r['operation_time_s']:10.1f} "
+            f"{r['row']:50} {r['refill_stops']:6d} {r['operation_time_s']:10.1f} "
             f"{r['without_refills_s']:14.1f}"
         )
     print("paper: no dose figure; missed 0.34 %, over-sprayed 0.31 %, 239 s")

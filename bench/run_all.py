@@ -279,6 +279,21 @@ def rows_dose(r: dict) -> list[Row]:
                 "—",
             )
         )
+    runtime = [x for x in r["rows"] if x["row"].startswith("closed loop SMC, run-time re-fly")]
+    if runtime:
+        a, b = runtime[0], by["closed loop SMC, speed-scaled"]
+        out.append(
+            (
+                f"{a['row']} (paper field): missed / over-sprayed, dose within ±10 %, time",
+                f"{a['missed_pct']:.2f} % / {a['over_sprayed_pct']:.2f} %, "
+                f"{a['within_10pct']:.1f} %, {a['spray_phase_s']:.0f} s",
+                f"before re-fly: {b['missed_pct']:.2f} % / {b['over_sprayed_pct']:.2f} %, "
+                f"{b['within_10pct']:.1f} %, {b['spray_phase_s']:.0f} s",
+                "0.34 % / 0.31 %, 239 s",
+                "—",
+                "spray phase only",
+            )
+        )
     for x in r.get("sorties", []):
         out.append(
             (
