@@ -138,6 +138,13 @@ class MissionCreate(Strict):
     wind_m_s: float | None = Field(
         None, ge=0, le=60, description="wind measured on the field [m/s], if known"
     )
+    wind_from_deg: float | None = Field(
+        None,
+        ge=0,
+        lt=360,
+        description="its direction: degrees clockwise from north it blows "
+        "from (sensitive edges' buffers follow it where the vehicles give no estimate)",
+    )
     refly_target_missed_pct: float | None = Field(
         None,
         ge=0,

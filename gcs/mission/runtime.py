@@ -60,6 +60,13 @@ spraying, the mission pauses (pumps off, clock frozen); it resumes once the stro
 the vehicles has stayed 1 m/s below the limit for ``wind_resume_s`` of mission time. Only a
 wind pause is resumed that way, never an operator's.
 
+Sensitive edges. Where the plan sprays within the buffer of a sensitive edge
+(``Plan.sensitive_edges``) that the wind now blows toward — the vehicle's own estimate, else
+the mission's ``wind_from_deg``, else the plan's; a calm or unknown wind puts every edge
+downwind — the pump is commanded off (:mod:`gcs.planning.drift`; the swath kept out of the
+buffer as out of a hole), with an event on entry. The planner already left out the buffers of
+the plan's own wind; this covers a wind that turned.
+
 Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (stream from the
 frozen clock, re-enter offboard), :meth:`abort` (pump off, all RTL, phase ``aborted``),
 :meth:`rtl_vehicle` (one vehicle home, a breakpoint recorded), :meth:`resume_vehicle` (a lost
@@ -110,7 +117,7 @@ from gcs.mission.deconflict import Conflict, closest_approach
 from gcs.mission.fallback import mission_items
 from gcs.mission.preflight import PreflightError, PreflightFailure, check_vehicle
 from gcs.mission.state import TERMINAL, Breakpoint, Phase, Transition, VehicleRun
-from gcs.planning import dose
+from gcs.planning import dose, drift
 from gcs.planning.plan import Plan
 from gcs.vehicle.autopilot import FailsafeChoice, Mode
 from gcs.vehicle.link import LinkError, PositionSetpoint, VehicleLink
@@ -153,6 +160,7 @@ class MissionConfig:
     resume_margin_m: float = 0.5
     wind_limit_m_s: float | None = 6.0  # hold at start, pause spraying above it (None: off)
     wind_m_s: float | None = None  # wind measured on the field, if the operator gives one
+    wind_from_deg: float | None = None  # its direction (from, ° clockwise from north)
     wind_resume_s: float = 10.0  # mission s below the limit (less 1 m/s) before spraying resumes
     pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
     pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
@@ -251,6 +259,10 @@ class MissionRuntime:
         self._wind_paused = False  # paused by the wind limit (not by the operator)
         self._wind_calm_since = math.inf  # time.monotonic() since the wind is low again
         self._transit_from: list[np.ndarray] = [np.zeros(3)] * self.n
+        # sensitive edges: per wind direction (5° steps; None: unknown or calm), each edge's
+        # downwind buffer grown by what keeps the swath out of it
+        self._drift_zones: dict[int | None, list[tuple[str, Any]]] = {}
+        self._in_drift = [False] * self.n
         t0 = self.sampler.t_start
         self.start_tau = np.array(
             [
@@ -784,7 +796,10 @@ class MissionRuntime:
                         )
                     )
                 if r.phase == Phase.SPRAYING:
-                    self._set_flow(i, bool(ref.spray[i]), states[i], ref.velocity[i])
+                    planned = bool(ref.spray[i])
+                    if planned and self._in_drift_buffer(i, states[i], ref.position[i]):
+                        planned = False
+                    self._set_flow(i, planned, states[i], ref.velocity[i])
             else:
                 yaw = float(yaw_enu_to_ned(self._start_yaw[i]))
                 link.send_setpoint(
@@ -798,6 +813,53 @@ class MissionRuntime:
                 self._offboard_asked[i] = now
                 self._hb_mark[i] = states[i].heartbeats
                 self._spawn(link.start_offboard(), i, "offboard")
+
+    def _drift_wind(self, s: Any) -> float | None:
+        """The wind direction the buffers follow: the vehicle's own estimate (None when it
+        is calm), else the operator's, else the plan's (None: every edge keeps its buffer)."""
+        if all(math.isfinite(w) for w in s.wind_enu[:2]):
+            return drift.wind_from_deg_of(s.wind_enu)
+        if self.cfg.wind_from_deg is not None:
+            return self.cfg.wind_from_deg
+        return self.plan.params.wind_from_deg
+
+    def _in_drift_buffer(self, i: int, s: Any, ref_xy: np.ndarray) -> bool:
+        """Vehicle i's swath would reach the buffer of a sensitive edge the wind blows
+        toward now (:mod:`gcs.planning.drift`): its pump must be off. An event on entry."""
+        edges = self.plan.sensitive_edges
+        if not edges:
+            return False
+        wind = self._drift_wind(s)
+        key = None if wind is None else round(wind / 5.0) % 72
+        if key not in self._drift_zones:
+            p = self.plan.params
+            grow = p.spray_radius + p.spray_off_buffer
+            zones = []
+            for e in edges:
+                z = drift.drift_zone(
+                    [np.asarray(e.line)],
+                    [np.asarray(e.normals)],
+                    [e.buffer_m],
+                    None if key is None else 5.0 * key,
+                    grow,
+                )
+                if not z.is_empty:
+                    shapely.prepare(z)
+                    zones.append((e.name, z))
+            self._drift_zones[key] = zones
+        xy = s.enu[:2] if all(math.isfinite(v) for v in s.enu[:2]) else ref_xy[:2]
+        pt = shapely.Point(float(xy[0]), float(xy[1]))
+        name = next((n for n, z in self._drift_zones[key] if z.contains(pt)), None)
+        inside = name is not None
+        if inside and not self._in_drift[i]:
+            wind_txt = "unknown or calm" if wind is None else f"from {wind:.0f}°"
+            self._event(
+                i,
+                f"pump off: in the downwind buffer of sensitive edge {name or '(unnamed)'!r} "
+                f"(wind {wind_txt})",
+            )
+        self._in_drift[i] = inside
+        return inside
 
     def _set_flow(self, i: int, planned: bool, s: Any, ref_velocity: np.ndarray) -> None:
         """Pump state and flow of a spraying vehicle: the plan's flag, and with a target

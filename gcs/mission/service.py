@@ -338,7 +338,7 @@ class MissionService:
         # is 1 s of wall time (at time_scale 3, 1 mission second is a mere 3 samples).
         cov = restored or LiveCoverage.from_plan(
             plan,
-            fld.sprayable(),
+            fld.sprayable(plan.params.wind_from_deg),
             resolution=self.settings.coverage_resolution_m,
             max_gap_s=1.0 * self.settings.time_scale,
         )

@@ -21,7 +21,10 @@ Input (:func:`field_from_spec`, pure; :func:`load_field_spec` reads a file). Two
 
 A bare GeoJSON Polygon, MultiPolygon, Feature or FeatureCollection (exactly one feature, and it
 polygonal) is accepted as the whole document; a Feature's ``properties`` may then carry
-``name``, ``origin`` and ``obstacles``. Obstacle coordinates are in the **field's frame**:
+``name``, ``origin``, ``obstacles`` and ``sensitive_edges``. Sensitive edges (a stream, a road,
+a neighbour's crop) are ``{"name": .., "line": [[x, y], ...], "buffer_m": 5}``: ground within
+``buffer_m`` of the line is left unsprayed when the wind blows toward it
+(:mod:`gcs.planning.drift`). Obstacle coordinates are in the **field's frame**:
 lon/lat degrees for a GeoJSON field, ENU metres for a local one; radius and height are always
 metres. Rings may be open or closed and turn either way (stored exteriors CCW, holes CW);
 GeoJSON positions may carry an altitude, which is dropped.
@@ -74,6 +77,7 @@ from pydantic import Field as PydField
 from shapely.geometry import MultiPolygon, Polygon, mapping
 
 from gcs.geo import LocalFrame
+from gcs.planning import drift
 
 ObstacleKind = Literal["tree", "tower", "pylon", "building", "other"]
 OBSTACLE_KINDS: tuple[str, ...] = get_args(ObstacleKind)
@@ -138,6 +142,17 @@ Obstacle = CircleObstacle | PolygonObstacle
 
 
 @dataclass(frozen=True)
+class SensitiveEdge:
+    """An edge spray must not drift across (a stream, a road, a neighbour's crop): a
+    polyline (K, 2) in ENU metres and the buffer [m] left unsprayed along it when the wind
+    blows toward it (:mod:`gcs.planning.drift`)."""
+
+    line: tuple[tuple[float, float], ...]
+    buffer_m: float = 5.0
+    name: str = ""
+
+
+@dataclass(frozen=True)
 class Field:
     """A field: boundary with holes (no-spray zones) and obstacles, in ENU metres.
 
@@ -148,6 +163,7 @@ class Field:
     obstacles: tuple[Obstacle, ...] = ()
     origin: tuple[float, float] = (0.0, 0.0)
     name: str = ""
+    sensitive: tuple[SensitiveEdge, ...] = ()
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -194,13 +210,40 @@ class Field:
             self._cache["footprints"] = shapely.union_all([o.footprint for o in self.obstacles])
         return self._cache["footprints"]
 
-    def sprayable(self) -> Polygon | MultiPolygon:
-        """Field minus holes (already in ``boundary``) minus obstacle footprints, cached."""
-        if not self.obstacles:
+    def sensitive_normals(self) -> list[np.ndarray]:
+        """Each sensitive edge's outward segment normals (``drift.outward_normals``), cached."""
+        if "normals" not in self._cache:
+            self._cache["normals"] = [
+                drift.outward_normals(np.asarray(e.line), self.boundary) for e in self.sensitive
+            ]
+        return self._cache["normals"]
+
+    def drift_zone(self, wind_from_deg: float | None = None, grow: float = 0.0) -> shapely.Geometry:
+        """Ground within the buffer (+ ``grow``) of the sensitive edges the wind blows toward
+        (every edge when ``wind_from_deg`` is None): ``drift.drift_zone``."""
+        return drift.drift_zone(
+            [np.asarray(e.line) for e in self.sensitive],
+            self.sensitive_normals(),
+            [e.buffer_m for e in self.sensitive],
+            wind_from_deg,
+            grow,
+        )
+
+    def sprayable(self, wind_from_deg: float | None = None) -> Polygon | MultiPolygon:
+        """Field minus holes (already in ``boundary``) minus obstacle footprints, minus the
+        downwind buffers of sensitive edges for a wind from ``wind_from_deg`` (all of them
+        when None: the wind of the day unknown), cached."""
+        if not self.obstacles and not self.sensitive:
             return self.boundary
-        if "sprayable" not in self._cache:
-            self._cache["sprayable"] = self.boundary.difference(self.obstacle_footprints())
-        return self._cache["sprayable"]
+        key = ("sprayable", None if not self.sensitive else wind_from_deg)
+        if key not in self._cache:
+            region = self.boundary
+            if self.obstacles:
+                region = region.difference(self.obstacle_footprints())
+            if self.sensitive:
+                region = region.difference(self.drift_zone(wind_from_deg))
+            self._cache[key] = region
+        return self._cache[key]
 
     @property
     def sprayable_area(self) -> float:
@@ -242,14 +285,24 @@ class Field:
                     {"kind": o.kind, "polygon": lists(ring.tolist()), "height": o.height}
                 )
         geom = mapping(fr.geometry_to_lonlat(self.boundary))
+        props: dict[str, Any] = {
+            "name": self.name,
+            "origin": {"lon": self.origin[0], "lat": self.origin[1]},
+            "obstacles": obstacles,
+        }
+        if self.sensitive:
+            props["sensitive_edges"] = [
+                {
+                    "name": e.name,
+                    "line": lists(fr.points_to_lonlat(np.asarray(e.line)).tolist()),
+                    "buffer_m": e.buffer_m,
+                }
+                for e in self.sensitive
+            ]
         return {
             "type": "Feature",
             "geometry": {"type": geom["type"], "coordinates": lists(geom["coordinates"])},
-            "properties": {
-                "name": self.name,
-                "origin": {"lon": self.origin[0], "lat": self.origin[1]},
-                "obstacles": obstacles,
-            },
+            "properties": props,
         }
 
 
@@ -284,6 +337,16 @@ class PolygonSpec(_Strict):
     kind: ObstacleKind = "building"
     polygon: list[tuple[float, float]]
     height: float = PydField(10.0, gt=0, description="[m] above ground")
+
+
+class SensitiveEdgeSpec(_Strict):
+    """An edge drift must not cross; ``line`` in the field's frame, buffer in metres."""
+
+    name: str = PydField("", max_length=200)
+    line: list[tuple[float, float]] = PydField(min_length=2, max_length=10_000)
+    buffer_m: float = PydField(
+        5.0, gt=0, le=500, description="ground left unsprayed along it when downwind [m]"
+    )
 
 
 _CIRCLE_TAG, _POLYGON_TAG = "<circle>", "<polygon>"
@@ -329,6 +392,7 @@ class FieldSpec(_Strict):
     geometry: dict[str, Any] | None = None
     local: LocalGeometrySpec | None = None
     obstacles: list[ObstacleSpec] = []
+    sensitive_edges: list[SensitiveEdgeSpec] = []
 
 
 # ---------------------------------------------------------------------------------------------
@@ -465,10 +529,10 @@ def _bare_geojson(doc: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, str
     if not isinstance(props, Mapping):
         raise FieldError(where, f"properties must be an object, got {type(props).__name__}")
     spec: dict[str, Any] = {"geometry": dict(doc)}
-    for key in ("name", "origin", "obstacles"):
+    for key in ("name", "origin", "obstacles", "sensitive_edges"):
         if key in props:
             spec[key] = props[key]
-    remap = {k: _join(where, k) for k in ("name", "origin", "obstacles")}
+    remap = {k: _join(where, k) for k in ("name", "origin", "obstacles", "sensitive_edges")}
     remap["geometry"] = ""
     return spec, remap
 
@@ -712,9 +776,47 @@ def field_from_spec(
             )
         obstacles.append(ob)
 
-    result = Field(boundary=boundary, obstacles=tuple(obstacles), origin=origin, name=fs.name)
+    edges: list[SensitiveEdge] = []
+    edges_loc = where("sensitive_edges")
+    for i, espec in enumerate(fs.sensitive_edges):
+        lloc = f"{edges_loc}[{i}].line"
+        pts = np.array(espec.line, float).reshape(-1, 2)
+        if ad.check_range:
+            for k, (lon, lat) in enumerate(pts):
+                _check_lonlat(lon, lat, f"{lloc}[{k}]")
+        enu = ad.to_enu(pts)
+        keep = np.concatenate([[True], np.hypot(*np.diff(enu, axis=0).T) > 1e-3])
+        enu = enu[keep]
+        if len(enu) < 2:
+            raise FieldError(lloc, "a sensitive edge needs two distinct points")
+        line = shapely.LineString(enu)
+        off = float(line.distance(boundary))
+        if off > espec.buffer_m + max_obstacle_offset_m:
+            unit = "lon/lat degrees" if ad.check_range else "metres"
+            raise FieldError(
+                lloc,
+                f"sensitive edge lies {off:,.0f} m from the field (limit {max_obstacle_offset_m:g}"
+                f" m beyond its buffer); this field's coordinates are {unit}",
+            )
+        edges.append(
+            SensitiveEdge(tuple((float(x), float(y)) for x, y in enu), espec.buffer_m, espec.name)
+        )
+
+    result = Field(
+        boundary=boundary,
+        obstacles=tuple(obstacles),
+        origin=origin,
+        name=fs.name,
+        sensitive=tuple(edges),
+    )
+    if edges and result.sprayable_area < MIN_FIELD_AREA_M2:
+        raise FieldError(
+            edges_loc,
+            f"the sensitive edges' buffers leave {result.sprayable_area:,.1f} m² of "
+            f"{result.area:,.0f} m² to spray",
+        )
     if obstacles:
-        left = result.sprayable_area
+        left = result.boundary.difference(result.obstacle_footprints()).area
         if left < max(MIN_FIELD_AREA_M2, MIN_SPRAYABLE_FRACTION * result.area):
             covers = [float(o.footprint.intersection(boundary).area) for o in obstacles]
             worst = int(np.argmax(covers))

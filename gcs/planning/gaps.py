@@ -220,14 +220,16 @@ def plan_gap_refly(
     if len(fleet.position) != n or len(fleet.can_fly) != n or len(fleet.spray_left_l) != n:
         raise ValueError(f"fleet state for {len(fleet.position)} vehicles, plan has {n} drones")
     clearance = effective_apf(params).clearance
-    coarse = CoverageGrid.from_region(fld.sprayable(), REFLY_RESOLUTION)
+    coarse = CoverageGrid.from_region(fld.sprayable(params.wind_from_deg), REFLY_RESOLUTION)
     count = resample_passes(grid, passes, coarse)
     before = figures(coarse, count)
     heading = lane_heading(base)
     starts = np.array([ln.start for ln in base.lanes], float).reshape(-1, 2)
     lateral = np.array([d.offset[1] for d in base.drones], float)
     lines = lane_lines(heading, starts, lateral) if len(starts) else None
-    sprayable = sprayable_region(fld, params.spray_off_buffer, params.spray_radius)
+    sprayable = sprayable_region(
+        fld, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
+    )
     legs, todo = refly_legs(
         fld, params, clearance, coarse, count, heading, lines, sprayable, min_area=min_area_m2
     )
@@ -359,7 +361,7 @@ def _plan_document(
         predicted_operation_time_s=round(span + out_back, 1),
         predicted_missed_pct=round(cov.missed_pct, 3),
         predicted_over_sprayed_pct=round(cov.over_sprayed_pct, 3),
-        sprayable_area_m2=round(float(fld.sprayable().area), 1),
+        sprayable_area_m2=round(float(fld.sprayable(params.wind_from_deg).area), 1),
         headland_area_m2=base.metrics.headland_area_m2,
         lane_count=0,
         cell_count=0,

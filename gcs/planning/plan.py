@@ -123,6 +123,13 @@ class PlanParams(BaseModel):
     refill_s: float = Field(
         120.0, ge=0, le=3600, description="time on the ground to refill and swap batteries [s]"
     )
+    wind_from_deg: float | None = Field(
+        None,
+        ge=0,
+        lt=360,
+        description="the wind expected, degrees clockwise from north it blows from: only the "
+        "sensitive edges it blows toward get their buffer (gcs.planning.drift); None: all",
+    )
     dt: float = Field(0.1, gt=0, le=1.0, description="sample step of the trajectories [s]")
     apf_preset: Literal["default", "paper"] = "default"
     apf: ApfParams = Field(default_factory=ApfParams)
@@ -224,6 +231,17 @@ class PlanMetrics(BaseModel):
     planning_time_s: float
 
 
+class SensitiveEdge(BaseModel):
+    """A field's edge drift must not cross, as the runtime needs it (ENU metres)."""
+
+    name: str = ""
+    buffer_m: float
+    line: list[tuple[float, float]]
+    normals: list[tuple[float, float]] = Field(
+        description="outward unit normal of each segment (gcs.planning.drift)"
+    )
+
+
 class Plan(BaseModel):
     """A complete plan for one field and one fleet."""
 
@@ -236,6 +254,11 @@ class Plan(BaseModel):
     lanes: list[Lane]
     drones: list[DronePlan]
     metrics: PlanMetrics
+    sensitive_edges: list[SensitiveEdge] = Field(
+        default_factory=list,
+        description="the field's sensitive edges: the runtime keeps the pump off in the "
+        "buffer of those the wind it measures blows toward",
+    )
 
     def trajectories(self) -> list[Trajectory]:
         """Every drone's trajectory, in drone order (index 0 is the leader)."""

@@ -49,6 +49,7 @@ from gcs.planning.plan import (
     PlanMetrics,
     PlanParams,
     Samples,
+    SensitiveEdge,
 )
 
 ROUTE_DS = 0.25  # m between route samples
@@ -759,16 +760,21 @@ def segments(t: np.ndarray, flags: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t[a]), float(t[b - 1])) for a, b in zip(on, off, strict=True) if b - a > 1]
 
 
-def sprayable_region(field: Field, buffer: float, spray_radius: float = 0.0) -> shapely.Geometry:
+def sprayable_region(
+    field: Field, buffer: float, spray_radius: float = 0.0, wind_from_deg: float | None = None
+) -> shapely.Geometry:
     """Where a drone's centre may be with the pump on.
 
-    The field minus obstacle footprints grown by ``buffer``, and minus holes grown by
-    ``buffer`` plus the spray radius: a hole is a no-spray zone (a pond, a garden), so no part
-    of the swath may land in it, while spray reaching a tree trunk does no harm.
+    The field minus obstacle footprints grown by ``buffer``, and minus holes and the
+    sensitive edges' downwind buffers (``Field.drift_zone``) grown by ``buffer`` plus the
+    spray radius: those are no-spray zones (a pond, a garden, a stream's bank), so no part of
+    the swath may land in them, while spray reaching a tree trunk does no harm.
     """
     holes = list(field.holes)
     cut = [o.footprint.buffer(buffer) for o in field.obstacles]
     cut += [h.buffer(buffer + spray_radius) for h in holes]
+    if field.sensitive:
+        cut.append(field.drift_zone(wind_from_deg, grow=buffer + spray_radius))
     region = field.boundary.difference(shapely.union_all(cut)) if cut else field.boundary
     shapely.prepare(region)
     return region
@@ -920,14 +926,16 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
     tol = params.spray_track_tolerance or params.spray_radius / 2
-    sprayable = sprayable_region(field, params.spray_off_buffer, params.spray_radius)
+    sprayable = sprayable_region(
+        field, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
+    )
     flags = spray_flags(
         pos, vel, flight.lane, lanes, offsets[:, 1], sprayable, tol, params.spray_radius
     )
     min_run = math.ceil(params.min_spray_on / params.dt)
     flags = drop_short_runs(flags, min_run)
     if params.fill_gaps:
-        grid = CoverageGrid.from_region(field.sprayable(), COVERAGE_RESOLUTION)
+        grid = CoverageGrid.from_region(field.sprayable(params.wind_from_deg), COVERAGE_RESOLUTION)
         flags = fill_gaps(grid, pos, vel, flags, sprayable, params, min_run)
     k_end = np.full(params.drones, len(t) - 1)
     if params.refly_gaps:
@@ -1009,7 +1017,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         spray_phase_time_s=round(float(t[-1]), 2),
         predicted_operation_time_s=round(operation_time, 1),
         refill_stops=sum(len(b) for b in breaks),
-        sprayable_area_m2=round(float(field.sprayable().area), 1),
+        sprayable_area_m2=round(float(field.sprayable(params.wind_from_deg).area), 1),
         headland_area_m2=round(lanes.headland_area, 1),
         lane_count=len(lanes.lanes),
         cell_count=lanes.cell_count,
@@ -1026,6 +1034,15 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         ],
         drones=drones,
         metrics=metrics,
+        sensitive_edges=[
+            SensitiveEdge(
+                name=e.name,
+                buffer_m=e.buffer_m,
+                line=[(round(x, 4), round(y, 4)) for x, y in e.line],
+                normals=[(round(float(a), 6) + 0.0, round(float(b), 6) + 0.0) for a, b in nrm],
+            )
+            for e, nrm in zip(field.sensitive, field.sensitive_normals(), strict=True)
+        ],
     )
 
 
@@ -1164,7 +1181,7 @@ def with_refly(
     if that does too. Lane-line legs spray where ``REFLY_GAIN`` of the disc is unsprayed;
     contour legs then spray what is still missed (``refly.greedy_pump``)."""
     k_end = np.full(params.drones, len(t) - 1)
-    grid = CoverageGrid.from_region(field.sprayable(), REFLY_RESOLUTION)
+    grid = CoverageGrid.from_region(field.sprayable(params.wind_from_deg), REFLY_RESOLUTION)
     count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)
     starts = np.array([ln.start for ln in lanes.lanes])  # (L, 2) band centre line points
     lines = lane_lines(lanes.heading, starts, lateral)
@@ -1284,7 +1301,7 @@ def predict_coverage(field: Field, plan: Plan, resolution: float = COVERAGE_RESO
     What flying the plan exactly would leave, on a grid of ``resolution`` metres; kept out of
     :func:`plan_field` because it costs more than planning the paper's field does.
     """
-    grid = CoverageGrid.from_region(field.sprayable(), resolution)
+    grid = CoverageGrid.from_region(field.sprayable(plan.params.wind_from_deg), resolution)
     trajs = plan.trajectories()
     count = passes_per_cell(
         grid, [t.position for t in trajs], [t.spray for t in trajs], plan.params.spray_radius

@@ -461,6 +461,18 @@ def test_malformed_json(shared: TestClient, shared_fid: str, path: str, raw: byt
             ["distinct vertices"],
             id="local-two-vertices",
         ),
+        pytest.param(
+            {**LOCAL_FIELD, "sensitive_edges": [{"name": "stream", "line": [[0, 40], [0, 40]]}]},
+            "sensitive_edges[0].line",
+            ["two distinct points"],
+            id="sensitive-edge-one-point",
+        ),
+        pytest.param(
+            {**LOCAL_FIELD, "sensitive_edges": [{"line": [[0, 40], [50, 40]], "buffer_m": -1}]},
+            "sensitive_edges[0].buffer_m",
+            ["greater than 0"],
+            id="sensitive-edge-negative-buffer",
+        ),
         pytest.param({"name": "x"}, "geometry", ["exactly one"], id="no-geometry"),
         pytest.param({**LOCAL_FIELD, "name": "n" * 300}, "name", ["200"], id="long-name"),
         pytest.param({**LOCAL_FIELD, "name": 7}, "name", ["string"], id="name-not-text"),
@@ -474,6 +486,27 @@ def test_bad_field(
         r = shared.post(f"{API}/fields", json=doc, headers=OP)
         body = refused(r, 422, *names, location=location)
         assert detail_text(body).startswith(f"{location}: "), body
+
+
+def test_a_sensitive_edge_is_kept_and_its_buffer_planned_for_the_wind(shared: TestClient) -> None:
+    north = RECT[2][1]
+    edge = {"name": "stream", "line": [[0, north], [RECT[1][0], north]], "buffer_m": 5.0}
+    r = shared.post(f"{API}/fields", json={**LOCAL_FIELD, "sensitive_edges": [edge]}, headers=OP)
+    assert r.status_code == 201, r.text
+    fld = r.json()
+    assert fld["geojson"]["properties"]["sensitive_edges"][0]["name"] == "stream"
+    assert fld["sprayable_area_m2"] < fld["area_m2"]  # the buffer, the wind unknown
+    out = {}
+    for wind in (0.0, 180.0):  # from the north: the stream upwind; from the south: downwind
+        body = {"field_id": fld["id"], "params": {"drones": 2, "wind_from_deg": wind}}
+        p = shared.post(f"{API}/plans", json=body, headers=OP)
+        assert p.status_code == 201, p.text
+        full = shared.get(f"{API}/plans/{p.json()['id']}/full", headers=OP)
+        assert full.status_code == 200, full.text
+        out[wind] = full.json()
+    for doc in out.values():
+        assert doc["sensitive_edges"][0]["normals"] == [[0.0, 1.0]], doc["sensitive_edges"]
+    assert out[0.0]["metrics"]["sprayable_area_m2"] > out[180.0]["metrics"]["sprayable_area_m2"]
 
 
 @pytest.mark.parametrize("token", [b"NaN", b"Infinity", b"-Infinity"])

@@ -30,15 +30,20 @@ def expect(obj: Any) -> Any:
     return pw_expect(obj)
 
 
-def field_file(fleet: Any, path: Path, name: str = "test strip") -> Path:
-    """A 40 m × 30 m rectangle just north-east of vehicle 0's home, as a GeoJSON Feature."""
+def field_file(fleet: Any, path: Path, name: str = "test strip", stream: bool = False) -> Path:
+    """A 40 m × 30 m rectangle just north-east of vehicle 0's home, as a GeoJSON Feature;
+    ``stream``: with a sensitive edge along its north side."""
     lat, lon = fleet.config.home_of(0)
     frame = LocalFrame(lon, lat)
     corners = [(5, 5), (45, 5), (45, 35), (5, 35), (5, 5)]
     ring = [[float(v) for v in frame.to_lonlat(x, y)] for x, y in corners]
+    props: dict[str, Any] = {"name": name}
+    if stream:
+        line = [[float(v) for v in frame.to_lonlat(x, 35.0)] for x in (5.0, 45.0)]
+        props["sensitive_edges"] = [{"name": "stream", "line": line, "buffer_m": 3.0}]
     doc = {
         "type": "Feature",
-        "properties": {"name": name},
+        "properties": props,
         "geometry": {"type": "Polygon", "coordinates": [ring]},
     }
     path.write_text(json.dumps(doc))
@@ -284,7 +289,12 @@ def test_tablet_layout_draw_and_errors(
     check_layout(page, TABLET["width"])
 
     # a field drawn by clicking on the map
-    upload_and_plan(page, field_file(fleet, tmp_path / "tablet.geojson", "tablet strip"))
+    upload_and_plan(
+        page, field_file(fleet, tmp_path / "tablet.geojson", "tablet strip", stream=True)
+    )
+    expect(page.locator("path.sensitive-edge")).to_have_count(1)  # drawn with its buffer
+    expect(page.locator("#field-info")).to_contain_text("sprayable 1080 m²")
+    page.screenshot(path=str(screenshot_dir / "tablet-sensitive-edge.png"))
     page.click("#draw-field")
     expect(page.locator("#draw-bar")).to_be_visible()
     box = page.locator("#map").bounding_box()

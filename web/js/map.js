@@ -153,6 +153,12 @@ export class FieldMap {
       }
     }
     for (const o of field.obstacles || []) this._obstacle(o.spec, zones);
+    for (const e of field.geojson?.properties?.sensitive_edges || []) {
+      L.polyline(e.line.map(ll), { color: "#6a1b9a", weight: 4, dashArray: "8 5",
+        className: "sensitive-edge" }) // prettier-ignore
+        .bindTooltip(`${e.name || "sensitive edge"}: no spray within ${e.buffer_m} m when downwind`)
+        .addTo(this.fieldLayer);
+    }
     const o = field.origin;
     this.grid.setReference(o.lat, o.lon);
   }

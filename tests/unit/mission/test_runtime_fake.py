@@ -489,3 +489,51 @@ def test_an_operators_pause_is_not_resumed_by_calm_wind() -> None:
         await asyncio.wait_for(task, 30)
 
     asyncio.run(go())
+
+
+class RecordingLink(FakeLink):
+    """A fake that logs (north, pump reported) at every setpoint."""
+
+    def __init__(self, sys_id: int, east: float) -> None:
+        super().__init__(sys_id, east)
+        self.track: list[tuple[float, float]] = []
+
+    def send_setpoint(self, sp: PositionSetpoint) -> None:
+        super().send_setpoint(sp)
+        s = self.tracker.snapshot()
+        self.track.append((s.enu[1], s.pump))
+
+
+def test_the_pump_is_off_in_the_buffer_of_an_edge_the_wind_turned_toward() -> None:
+    from gcs.planning.field import field_from_spec
+
+    fld = field_from_spec(
+        {
+            "name": "stream",
+            "local": {
+                "origin": {"lon": ORIGIN[0], "lat": ORIGIN[1]},
+                "exterior": [[0, 0], [40, 0], [40, 30], [0, 30]],
+            },
+            "sensitive_edges": [{"name": "stream", "line": [[0, 30], [40, 30]], "buffer_m": 4}],
+        }
+    )
+    # planned for a wind from the north: the stream upwind, its lane sprayed up to it
+    plan = plan_field(fld, PlanParams(drones=2, spray_radius=2.5, wind_from_deg=0.0))
+    reach = 30.0 - 4.0 - 2.5 - plan.params.spray_off_buffer  # a swath's centre in the buffer
+    assert max(t.position[t.spray, 1].max() for t in plan.trajectories()) > reach + 1.0
+    cfg = MissionConfig(time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
+    flown = {}
+    for wind in ((0.0, -3.0, 0.0), (0.0, 3.0, 0.0)):  # from the north, as planned; then south
+        links = [RecordingLink(1, 0.0), RecordingLink(2, 5.0)]
+        for link in links:
+            link.tracker.update(wind_enu=wind)
+        rt = MissionRuntime(plan, links, cfg)
+        out = asyncio.run(asyncio.wait_for(rt.run(), 60))
+        assert out["phases"] == ["landed", "landed"]
+        on = np.array([y for link in links for y, pump in link.track if pump > 0])
+        flown[wind[1]] = (on, [t for _, _, t in rt.events if "downwind buffer" in t])
+    on, events = flown[-3.0]
+    assert on.max() > reach + 1.0 and not events  # as planned
+    on, events = flown[3.0]
+    assert on.max() <= reach + 0.3, on.max()  # off within a tick of the buffer
+    assert events and "'stream' (wind from 180°)" in events[0], events
