@@ -22,6 +22,8 @@ from pymavlink import mavutil
 from shapely.geometry import LineString, box
 
 from gcs.config import VehicleSpec
+from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
+from gcs.coverage.raster import runs as _runs
 from gcs.geo import LocalFrame
 from gcs.mission import MissionConfig, MissionRuntime, Phase, PreflightError
 from gcs.mission.runtime import wait_for
@@ -81,6 +83,20 @@ def check_flown(rec: TrackRecorder, plan: Plan, vehicles: list[int], max_dev: fl
                 gap = np.hypot(low[a][both, 1] - xb[both], low[a][both, 2] - yb[both])
                 if len(gap):
                     assert gap.min() > 1.0, (a, b, float(gap.min()))
+
+
+def own_missed_pct(rec: TrackRecorder, plan: Plan, i: int, inset: float = 0.5) -> float:
+    """Missed share [%] of the ground vehicle i's plan sprays, less ``inset`` m at its
+    edges (the slivers tracking error leaves between neighbours), from its flown track with
+    the simulator's own pump state."""
+    r = plan.params.spray_radius
+    tr = plan.drones[i].trajectory()
+    runs = [LineString(tr.position[a:b, :2]).buffer(r) for a, b in _runs(tr.spray) if b - a > 1]
+    region = shapely.union_all(runs).difference(TREE.footprint).buffer(-inset)
+    grid = CoverageGrid.from_region(region, 0.1)
+    flown = rec.track(i)
+    count = passes_per_cell(grid, [flown[:, 1:3]], [flown[:, 4] > 0.5], r)
+    return figures(grid, count).missed_pct
 
 
 def config(**kw: Any) -> MissionConfig:
@@ -330,6 +346,11 @@ def test_empty_tank_breakpoint_resumed_after_refill(sim_fleet) -> None:
     segs_after = [seg for seg in plan.drones[1].spray_segments if seg[1] > bp.mission_time]
     assert len(ons) == len(segs_after)
     check_flown(rec, plan, [0, 1])
+    # The resume closed the gap: vehicle 1's own ground is no more missed than vehicle 0's,
+    # which flew its share in one go, but for the breakpoint's seam (a fraction of a metre
+    # of lane where the pump went off and on again).
+    missed = [own_missed_pct(rec, plan, i) for i in (0, 1)]
+    assert missed[1] <= missed[0] + 0.5, missed
 
 
 def test_every_failsafe_leaves_the_pump_off(sim_fleet) -> None:
