@@ -22,7 +22,8 @@ Mapping (where MAVSDK's API decides):
 - parameters: the type is learnt by reading (float, or int on WRONG_TYPE) and cached, then
   the typed setter is used (MAVSDK handles PX4's byte-wise encoding);
 - tank level, pump, wind estimate and heartbeats: ``MavlinkDirect`` subscriptions
-  (NAMED_VALUE_FLOAT, WIND_COV, HEARTBEAT).
+  (NAMED_VALUE_FLOAT, WIND_COV, HEARTBEAT), their rates asked for with
+  SET_MESSAGE_INTERVAL sent through ``MavlinkDirect`` (10 Hz and 1 Hz).
 
 Recording limit. MAVSDK owns the sockets, so its .tlog records what this backend sees, not the
 wire. Received: every message MAVSDK parsed, delivered as JSON by ``MavlinkDirect`` and
@@ -48,7 +49,7 @@ from typing import Any
 
 from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action.action import Action, ActionError
-from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
+from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
 from mavsdk.plugins.mission_raw.mission_raw import MissionRaw, MissionRawError
 from mavsdk.plugins.offboard.offboard import (
@@ -79,6 +80,10 @@ _MODES = {
     FlightMode.MISSION: Mode.MISSION,
     FlightMode.MANUAL: Mode.MANUAL,
 }
+
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+NAMED_VALUE_FLOAT_ID = 251
+WIND_COV_ID = 231
 
 
 class MavsdkHub:
@@ -198,6 +203,33 @@ class MavsdkLink(VehicleLink):
         ):
             with contextlib.suppress(Exception):  # refused or unsupported: keep the default
                 await asyncio.to_thread(setter, hz)
+        # Streams MAVSDK has no setter for, asked as the pymavlink link asks for them
+        # (SET_MESSAGE_INTERVAL through MavlinkDirect; no ack is read: a refusal keeps the
+        # autopilot's default): the pump and tank report at 10 Hz, for the as-applied map
+        # (PX4's 1 Hz is 4 m of lane), and the wind estimate at 1 Hz, for the wind limit.
+        for msg_id, hz in ((NAMED_VALUE_FLOAT_ID, 10.0), (WIND_COV_ID, 1.0)):
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread(self._set_message_interval, msg_id, hz)
+
+    def _set_message_interval(self, msg_id: int, hz: float) -> None:
+        fields = {
+            "target_system": int(self.sys_id or 0),
+            "target_component": 1,
+            "command": MAV_CMD_SET_MESSAGE_INTERVAL,
+            "confirmation": 0,
+            "param1": float(msg_id),
+            "param2": 1e6 / hz,
+            **{f"param{k}": 0.0 for k in range(3, 8)},
+        }
+        msg = MavlinkMessage(
+            message_name="COMMAND_LONG",
+            system_id=0,
+            component_id=0,
+            target_system_id=int(self.sys_id or 0),
+            target_component_id=1,
+            fields_json=json.dumps(fields),
+        )
+        self.direct.send_message(msg)
 
     def _subscribe(self) -> None:
         tel, tr = self.telemetry, self.tracker

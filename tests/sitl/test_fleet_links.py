@@ -128,9 +128,15 @@ def test_mavsdk_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path) 
     hub = MavsdkHub(TlogWriter(tmp_path / "mavsdk.tlog"))
 
     async def run() -> None:
+        # a PX4 whose API link does not send WIND_COV (px4-wire.md): the link must ask
+        fleet.call(lambda f: f.vehicles[0].intervals.__setitem__(231, None))
         link = MavsdkLink(hub, ep.mavsdk_url, frame=frame)
         try:
             await link.connect(timeout=15)
+            # the streams MAVSDK has no setter for were asked for: pump/tank 10 Hz, wind 1 Hz
+            rates = lambda: fleet.call(lambda f: dict(f.vehicles[0].intervals))  # noqa: E731
+            await until(lambda: rates().get(251) == pytest.approx(0.1), 5, "10 Hz pump report")
+            assert rates().get(231) == pytest.approx(1.0), rates()
             await fly_to_point_and_land(link, frame, wind)
         finally:
             await link.close()
