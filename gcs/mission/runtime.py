@@ -426,13 +426,28 @@ class MissionRuntime:
             choice = FailsafeChoice(
                 fs.offboard_loss_s, fs.gcs_loss_s, fs.gcs_loss_action, alt, alt, fs.takeoff_speed
             )
-            for name, value in link.behaviour.failsafe_params(choice).items():
+            params = link.behaviour.failsafe_params(choice)
+            params.update(link.behaviour.sprayer_params(*self._sprayer_rate()))
+            for name, value in params.items():
                 await link.param_set(name, value)
             if self.cfg.upload_geofence and not await link.upload_geofence(fence):
                 raise LinkError(f"geofence refused: {link.last_error}")
 
         await asyncio.gather(*(setup(i, self.links[i]) for i in vehicles))
         self._event(None, f"preflight passed for {list(vehicles)}; failsafes set, geofence up")
+
+    def _sprayer_rate(self) -> tuple[float, float, float]:
+        """For an autopilot's own sprayer: % of full flow per m/s (the target rate's, or full
+        flow at spray speed), the pump's least %, and the speed below which it is off."""
+        p = self.plan.params
+        if p.application_rate_l_ha is None:
+            return 100.0 / p.speed, 0.0, p.pump_min_speed
+        per = float(dose.flow_for(p.application_rate_l_ha, p.swath, 1.0))
+        return (
+            100.0 * per / p.pump_flow_max_l_min,
+            100.0 * p.pump_flow_min_l_min / p.pump_flow_max_l_min,
+            p.pump_min_speed,
+        )
 
     async def preflight(self) -> None:
         """Checks, failsafe parameters and geofence for every vehicle this runtime flies."""

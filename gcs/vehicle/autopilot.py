@@ -14,7 +14,9 @@ byte-wise in the float field; NAV_TAKEOFF param7 is AMSL. Pump: DO_SET_ACTUATOR 
 ArduPilot Copter (where it differs): ``custom_mode`` is a flat number (GUIDED 4, LOITER 5,
 RTL 6, LAND 9, AUTO 3, BRAKE 17); offboard setpoints need GUIDED; takeoff is GUIDED + arm +
 NAV_TAKEOFF with param7 *relative* altitude; parameters are sent as plain floats (C-cast);
-the pump is a servo (DO_SET_SERVO) or a relay. Hold maps to BRAKE/LOITER → LOITER here.
+the pump is its sprayer library's (DO_SPRAYER on/off; the library scales the flow with ground
+speed from SPRAY_PUMP_RATE, which the mission sets from the target rate). Hold maps to
+BRAKE/LOITER → LOITER here.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from enum import StrEnum
 from typing import ClassVar
 
 from pymavlink.dialects.v20 import common as mav
+
+MAV_CMD_DO_SPRAYER = 216  # ardupilotmega.xml (not in common.xml)
 
 
 class Mode(StrEnum):
@@ -98,6 +102,14 @@ class AutopilotBehaviour:
         p[0] = float(fraction)
         p[6] = 0.0
         return mav.MAV_CMD_DO_SET_ACTUATOR, p
+
+    def sprayer_params(
+        self, pct_per_m_s: float, min_pct: float, min_speed_m_s: float
+    ) -> dict[str, float]:
+        """Parameters of the autopilot's own sprayer, if it has one: pump ``pct_per_m_s`` %
+        of full flow per m/s of ground speed, never under ``min_pct`` %, off below
+        ``min_speed_m_s``. PX4 has no sprayer library: none (the runtime scales the pump)."""
+        return {}
 
     @property
     def offboard_mode(self) -> Mode:
@@ -192,8 +204,20 @@ class ArduPilot(AutopilotBehaviour):
         return rel_alt
 
     def pump_command(self, fraction: float) -> tuple[int, list[float]]:
-        pwm = 1000.0 + 1000.0 * max(0.0, min(1.0, fraction))
-        return mav.MAV_CMD_DO_SET_SERVO, [9.0, pwm, 0.0, 0.0, 0.0, 0.0, 0.0]
+        # ArduPilot's sprayer library (AC_Sprayer): on/off; it scales the pump with ground
+        # speed itself, from SPRAY_PUMP_RATE (see sprayer_params)
+        on = 1.0 if fraction > 0.0 else 0.0
+        return MAV_CMD_DO_SPRAYER, [on, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+    def sprayer_params(
+        self, pct_per_m_s: float, min_pct: float, min_speed_m_s: float
+    ) -> dict[str, float]:
+        return {
+            "SPRAY_ENABLE": 1.0,
+            "SPRAY_PUMP_RATE": max(0.0, min(100.0, pct_per_m_s)),  # % at 1 m/s
+            "SPRAY_PUMP_MIN": max(0.0, min(100.0, min_pct)),  # %
+            "SPRAY_SPEED_MIN": max(0.0, min_speed_m_s * 100.0),  # cm/s
+        }
 
     def failsafe_params(self, f: FailsafeChoice) -> dict[str, float]:
         fs_gcs = {"none": 0, "hold": 5, "rtl": 1, "land": 5}[f.gcs_loss_action]

@@ -45,7 +45,14 @@ def test_brand_specific_commands_behind_one_interface() -> None:
     assert PX4().takeoff_param7(5.0, 488.0) == 493.0  # AMSL
     assert ArduPilot().takeoff_param7(5.0, 488.0) == 5.0  # relative
     assert PX4().pump_command(1.0)[0] == mav.MAV_CMD_DO_SET_ACTUATOR
-    assert ArduPilot().pump_command(1.0)[0] == mav.MAV_CMD_DO_SET_SERVO
+    # ArduPilot's sprayer: DO_SPRAYER on/off, the flow scaled by its own SPRAY_PUMP_RATE
+    assert ArduPilot().pump_command(0.6) == (216, [1.0] + [0.0] * 6)  # DO_SPRAYER
+    assert ArduPilot().pump_command(0.0)[1][0] == 0.0
+    assert ArduPilot().sprayer_params(13.6, 9.1, 1.0) == {
+        "SPRAY_ENABLE": 1.0, "SPRAY_PUMP_RATE": 13.6, "SPRAY_PUMP_MIN": 9.1,
+        "SPRAY_SPEED_MIN": 100.0,
+    }  # fmt: skip
+    assert PX4().sprayer_params(13.6, 9.1, 1.0) == {}  # no sprayer library: the GCS scales
     assert ArduPilot().mode_command(Mode.RTL).p2 == 6
     fs = FailsafeChoice(gcs_loss_action="land", rtl_alt=7.0)
     assert PX4().failsafe_params(fs)["NAV_DLL_ACT"] == 3
