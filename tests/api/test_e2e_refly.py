@@ -7,8 +7,9 @@ from __future__ import annotations
 import time
 
 
-def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> None:
-    gcs = live_gcs(2)
+def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
+    """A 40 m × 20 m field, 2 vehicles, re-fly to 0.1 %; vehicle 0 runs dry 12 mission s
+    into its share. Returns the mission id and the vehicle ids."""
     lat, lon = gcs.fleet.config.home_of(0)
     field = gcs.post(
         "/fields",
@@ -36,7 +37,11 @@ def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> 
     )
     time.sleep(4.0)  # 12 s of mission time into its share
     gcs.fleet.refill(0, tank_l=0.0)  # dry: breakpoint, home
-    final = gcs.poll(
+    return mid, ids
+
+
+def _finished(gcs, mid: str) -> dict:
+    return gcs.poll(
         lambda: (
             (m := gcs.get(f"/missions/{mid}"))["state"] in ("completed", "aborted", "failed") and m
         ),
@@ -44,6 +49,17 @@ def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> 
         "mission finished",
         0.5,
     )
+
+
+def _events(gcs, mid: str) -> list[str]:
+    page = gcs.get(f"/missions/{mid}/events", params={"limit": 1000})
+    return [e["text"] for e in page["items"]]
+
+
+def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> None:
+    gcs = live_gcs(2)
+    mid, ids = _fly_with_a_dry_tank(gcs)
+    final = _finished(gcs, mid)
     assert final["state"] == "completed", final
     assert [v["phase"] for v in final["vehicles"]] == ["landed"] * 2
     report = gcs.get(f"/missions/{mid}/report")
@@ -59,12 +75,37 @@ def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> 
     assert rounds[-1]["closable_after_m2"] <= 0.001 * report["sprayable_m2"], rounds
     assert report["missed_pct"] <= 3.0, (report["missed_pct"], rounds)
     assert rounds[-1]["missed_after_pct"] == round(report["missed_pct"], 3)
-    page = gcs.get(f"/missions/{mid}/events", params={"limit": 1000})
-    events = [e["text"] for e in page["items"]]
+    events = _events(gcs, mid)
     assert any(t.startswith("gap re-fly 1:") and ids[1] in t for t in events), events
     # the field is done: a resume finds nothing left to fly
     r = gcs.http.post(f"/api/v1/missions/{mid}/resume")
     assert r.status_code == 409, r.text
     # the re-fly samples are measured against the re-fly path: the deviation stays small
     assert 0 < report["deviation"]["max_m"] < 1.5
-    print(rounds, report["missed_pct"], report["over_sprayed_pct"])
+
+
+def test_the_operator_stops_a_re_fly_and_the_mission_still_completes(live_gcs) -> None:
+    gcs = live_gcs(2)
+    mid, _ = _fly_with_a_dry_tank(gcs)
+    gcs.poll(
+        lambda: (
+            any(t.startswith("gap re-fly 1:") for t in _events(gcs, mid))
+            and gcs.get(f"/missions/{mid}")["vehicles"][1]["phase"] in ("transit", "spraying")
+        ),
+        240,
+        "vehicle 1 out on the re-fly",
+        0.5,
+    )
+    gcs.post(f"/missions/{mid}/abort", status=202)
+    final = _finished(gcs, mid)
+    assert final["state"] == "completed", final  # the main passes were flown
+    assert final["vehicles"][0]["phase"] == "landed"
+    assert final["vehicles"][1]["phase"] in ("landed", "aborted"), final
+    assert all(not s["armed"] for s in gcs.fleet.snapshot())
+    events = _events(gcs, mid)
+    assert "gap re-fly 1 stopped by the operator" in events, events
+    assert not any(t.startswith("gap re-fly 2:") for t in events), events
+    report = gcs.get(f"/missions/{mid}/report")
+    assert len(report["refly"]) == 1 and report["missed_pct"] > 0.1, report["refly"]
+    # not done: vehicle 0's open breakpoint is still there, for a resume
+    assert [b["vehicle"] for b in final["breakpoints"] if b["remaining"]] == [0], final
