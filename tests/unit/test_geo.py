@@ -74,7 +74,8 @@ def test_range_and_bearing_from_origin_are_geodesic(lon0, lat0, x, y) -> None:
     fr = LocalFrame(lon0, lat0)
     lon, lat = fr.to_lonlat(x, y)
     az, _, dist = GEOD.inv(lon0, lat0, lon, lat)
-    assert dist == pytest.approx(math.hypot(x, y), abs=1e-6)
+    # abs 1e-4: Geod.inv rounds sub-millimetre distances to 0 (a random seed found 1e-5 m)
+    assert dist == pytest.approx(math.hypot(x, y), abs=1e-4)
     if dist > 1.0:
         bearing = math.degrees(math.atan2(x, y))
         assert abs(wrap_pi(math.radians(az - bearing))) < 1e-6
