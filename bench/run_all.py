@@ -7,7 +7,7 @@ ours | baseline (same run) | paper | goal | met? — built from the scripts' RES
 script that failed, timed out or changed its keys gives a row that says so instead.
 
 Each script runs with a timeout (``--timeout``, 300 s) so that ``make bench`` is bounded.
-Usage: ``python bench/run_all.py [--only coverage ingest] [--timeout 300] [--out FILE]``.
+Usage: ``python bench/run_all.py [--only spray_coverage ingest] [--timeout 300] [--out FILE]``.
 """
 
 from __future__ import annotations
@@ -311,7 +311,7 @@ def rows_dose(r: dict) -> list[Row]:
 BUILDERS: dict[str, tuple[str, Callable[[dict], list[Row]]]] = {
     "plan.py": ("planning time", rows_plan),
     "tracking.py": ("tracking", rows_tracking),
-    "coverage.py": ("coverage", rows_coverage),
+    "spray_coverage.py": ("coverage", rows_coverage),
     "dose.py": ("dose", rows_dose),
     "dispatch.py": ("setpoint jitter", rows_dispatch),
     "ingest.py": ("telemetry ingest", rows_ingest),

@@ -60,6 +60,7 @@ from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission.export import qgc_plan, qgc_wpl
 from gcs.mission.service import MissionService, ServiceError
+from gcs.planning.apf import warm_up as warm_up_planner
 from gcs.planning.field import Field, FieldError, field_from_spec
 from gcs.planning.kml import field_from_kml, kml_to_geojson
 from gcs.planning.plan import Plan, PlanParams
@@ -252,6 +253,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         service = MissionService(settings, store)
         app.state.store, app.state.service = store, service
         await service.start()
+        # compile the planner's APF step (gcs.planning.apf_jit) off the loop now, so the
+        # first plan request does not wait for it
+        warm = asyncio.get_running_loop().run_in_executor(None, warm_up_planner)
         if settings.auth_required and not settings.api_keys:
             log.warning("no API keys configured (GCS_API_KEYS): every request will get 401")
         try:
@@ -259,6 +263,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             await service.close()
             store.close()
+            with contextlib.suppress(Exception):
+                await warm
 
     app = FastAPI(
         title="agrifleet GCS",

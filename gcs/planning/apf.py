@@ -54,6 +54,9 @@ step), the closing speed of every pair of drones likewise, and the velocity chan
 its route (a sprayer's nozzles do not care, and a yaw that followed each detour would spin the
 drone whenever it slows through zero); ``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the
 horizontal plane.
+
+Speed. :func:`step` runs compiled (:mod:`gcs.planning.apf_jit`, numba: the same step as
+loops, held to this numpy version by tests); ``USE_JIT = False`` runs this one.
 """
 
 from __future__ import annotations
@@ -274,6 +277,16 @@ def step(
     p = state.p
     goal = goal.reshape(p.shape)
     goal_velocity = goal_velocity.reshape(p.shape)
+    if USE_JIT and (jit := _jit()) is not None:
+        f = np.ascontiguousarray
+        state.p, state.v, acc = jit.step_compiled(
+            f(p, float), f(state.v, float), state.side, f(goal, float),
+            f(goal_velocity, float), f(obstacles.centers.reshape(-1, 2), float),
+            f(obstacles.radii, float), f(obstacles._edges, float), f(obstacles._owner, np.int64),
+            f(obstacles._centroids, float), float(obstacles.poly_clearance), _packed(cfg),
+            cfg.use_loop, float(dt),
+        )  # fmt: skip
+        return acc
     e = goal - p
     e_norm = np.sqrt((e * e).sum(axis=-1))[..., None]
     f_pt = np.where(e_norm < cfg.formation_radius, cfg.a1, cfg.a2) * e
@@ -367,6 +380,31 @@ def step(
     state.p = p + 0.5 * (v_old + v_new) * dt
     state.v = v_new
     return (v_new - v_old) / dt
+
+
+USE_JIT = True  # the compiled step (gcs.planning.apf_jit) where it applies; tests turn it off
+
+
+@functools.cache
+def _jit():
+    """The compiled step's module, or None where numba is not installed."""
+    try:
+        from gcs.planning import apf_jit
+    except ImportError:  # pragma: no cover - numba is a dependency; the numpy path remains
+        return None
+    return apf_jit
+
+
+@functools.lru_cache(maxsize=64)
+def _packed(cfg: ApfConfig) -> np.ndarray:
+    return _jit().pack(cfg)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the compiled step: one tiny step."""
+    obs = Obstacles(centers=np.array([[5.0, 0.0]]), radii=np.array([1.0]))
+    state = new_state(np.array([[0.0, 0.0], [0.0, 3.0]]), np.zeros((2, 2)), obs.count)
+    step(state, np.array([[4.0, 0.0], [4.0, 3.0]]), np.zeros((2, 2)), obs, ApfConfig(), 0.1)
 
 
 def envelope(gap: np.ndarray, a: float, dt: float) -> np.ndarray:

@@ -36,7 +36,7 @@ The paper's figures (its field test, Table 3): 0.34 % missed, 0.31 % over-spraye
 deviation 0.21 m in the field test and 0.12 m in its simulation. There is no project goal for
 these figures yet. Prints a table and, last, ``RESULT {json}`` for ``bench/run_all.py``.
 
-Usage: ``python bench/coverage.py [--speedup 4] [--rate-hz 50] [--sample-hz 10]
+Usage: ``python bench/spray_coverage.py [--speedup 4] [--rate-hz 50] [--sample-hz 10]
 [--physics full|light] [--no-flown]``. The full physics at 4× takes about one core of its own
 (``gcs.sim.fleet``: 25 % per 5 vehicles at 1×): on a busy 2-core host use ``--speedup 3`` or
 ``--physics light`` (attitude as a 0.1 s lag, same PX4-like outer loops).
@@ -428,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         "flown include take-off, transit and landing"
     )
     took = time.perf_counter() - t0
-    print(f"coverage.py took {took:.0f} s")
+    print(f"spray_coverage.py took {took:.0f} s")
     result = {
         "bench": "coverage",
         "field": FIELD.name,

@@ -1,0 +1,76 @@
+"""The compiled APF step (gcs.planning.apf_jit) is the numpy step: same positions,
+velocities, accelerations and loop sides, step after step, in batches of formations that
+enter obstacle zones, crowd each other and brake."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from gcs.planning import apf
+from gcs.planning.apf import ApfConfig, Obstacles, new_state, step
+
+L_BARN = Polygon([(12, 10), (20, 10), (20, 13), (15, 13), (15, 20), (12, 20)])  # concave
+YARD = Polygon([(24, 12), (30, 12), (30, 19), (24, 19)], [[(26, 14), (28, 14), (28, 17)]])
+
+
+def _run(jit: bool, seed: int, steps: int = 120) -> list[tuple[np.ndarray, ...]]:
+    rng = np.random.default_rng(seed)
+    b, n, m = 3, 5, 3
+    polygons = (L_BARN, YARD) if seed >= 4 else ()  # a concave building; one with a court
+    obs = Obstacles(
+        centers=rng.uniform(5, 25, (m, 2)),
+        radii=rng.uniform(0.5, 3.0, m),
+        polygons=polygons,
+        poly_clearance=1.2 if polygons else 0.0,
+    )
+    cfg = ApfConfig(mu=1.5 if seed % 3 else 0.0)  # every third run without the loop
+    # formations heading across the obstacles, some drones nearly on top of each other
+    p0 = rng.uniform(-5, 5, (b, n, 2)) + np.array([0.0, 15.0])
+    p0[:, 1] = p0[:, 0] + rng.normal(0, 0.3, (b, 2))
+    v0 = np.tile([4.0, 0.0], (b, n, 1)) + rng.normal(0, 0.5, (b, n, 2))
+    state = new_state(p0, v0, obs.count)
+    goal = p0 + np.array([35.0, rng.uniform(-3, 3)])
+    gvel = np.tile([rng.uniform(0, 4), 0.0], (b, n, 1))
+    apf.USE_JIT = jit
+    out = []
+    try:
+        for k in range(steps):
+            acc = step(state, goal + gvel * 0.1 * k, gvel, obs, cfg, 0.1)
+            out.append((state.p.copy(), state.v.copy(), acc.copy(), state.side.copy()))
+    finally:
+        apf.USE_JIT = True
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_compiled_and_numpy_steps_agree(seed: int) -> None:
+    fast, ref = _run(True, seed), _run(False, seed)
+    for (p1, v1, a1, s1), (p2, v2, a2, s2) in zip(fast, ref, strict=True):
+        np.testing.assert_allclose(p1, p2, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(v1, v2, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(a1, a2, atol=1e-7, rtol=0)
+        np.testing.assert_array_equal(s1, s2)
+
+
+def test_the_runs_compared_exercise_the_loop_force() -> None:
+    engaged = [any((s != 0).any() for *_, s in _run(False, seed)) for seed in range(8)]
+    assert sum(engaged) >= 3, engaged  # loop sides were chosen, held and released
+
+
+def test_polygon_distances_match_shapely_inside_and_out() -> None:
+    from gcs.planning import apf_jit
+
+    obs = Obstacles(centers=np.array([[0.0, 0.0]]), radii=np.array([1.0]),
+                    polygons=(L_BARN, YARD), poly_clearance=0.5)  # fmt: skip
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(8, 32, (1, 400, 2))
+    d_ref, n_ref, c_ref = obs.distances(pts)
+    d, n, c = apf_jit._distances(
+        pts, obs.centers, obs.radii, obs._edges, obs._owner.astype(np.int64), obs._centroids, 0.5
+    )
+    np.testing.assert_allclose(d, d_ref, atol=1e-12)
+    np.testing.assert_allclose(n, n_ref, atol=1e-12)
+    np.testing.assert_allclose(c, c_ref, atol=1e-12)
+    assert (d_ref < -0.5).any()  # some points inside a building, signed negative
