@@ -1,4 +1,4 @@
-"""The APF step of :mod:`gcs.planning.apf` compiled (numba).
+"""The APF step of :mod:`gcs.planning.apf` and the planner's window loop, compiled (numba).
 
 Why. The planner flies every APF window at once, a few hundred steps of arrays of a few
 drones and obstacles: numpy's per-call overhead (≈ 100 calls a step) is most of a plan's
@@ -7,8 +7,10 @@ the same equations in the same order, including where numpy's version decides ov
 whole batch at once (a braking envelope applied again only if any pair in the batch needed
 one; the α rounds stopping when no drone in the batch needs a correction), so both give the
 same result to rounding (``tests/unit/planning/test_apf_jit.py`` holds them to 1e-9).
-Polygons are their edges, signed by an even-odd ray cast over all the polygon's rings (what
-``shapely.contains_xy`` gives off the boundary; on it the distance is 0 either way).
+:func:`fly_windows_loop` is ``planner.fly_windows``' loop around that step, step for step
+(the plans are sample for sample the same). Polygons are their edges, signed by an even-odd
+ray cast over all the polygon's rings (what ``shapely.contains_xy`` gives off the boundary; on
+it the distance is 0 either way).
 """
 
 from __future__ import annotations
@@ -432,4 +434,171 @@ def pack(cfg) -> np.ndarray:
     )  # fmt: skip
 
 
-__all__ = ["pack", "step_compiled"]
+__all__ = ["fly_windows_loop", "pack", "step_compiled"]
+
+
+@njit(cache=True)
+def _route_at(route_xy, route_tan, ds, s):
+    """``planner._route_at`` for one arc length: position and unit tangent."""
+    last = route_xy.shape[0] - 1
+    f = min(max(s / ds, 0.0), float(last))
+    i = min(int(f), last - 1)
+    w = f - i
+    x = route_xy[i, 0] * (1 - w) + route_xy[i + 1, 0] * w
+    y = route_xy[i, 1] * (1 - w) + route_xy[i + 1, 1] * w
+    tx = route_tan[i, 0] * (1 - w) + route_tan[i + 1, 0] * w
+    ty = route_tan[i, 1] * (1 - w) + route_tan[i + 1, 1] * w
+    nt = max(math.sqrt(tx * tx + ty * ty), 1e-12)
+    return x, y, tx / nt, ty / nt
+
+
+@njit(cache=True)
+def _at_grid(values, s, ds):
+    """``planner._at_grid`` for one arc length."""
+    last = len(values) - 1
+    f = min(max(s / ds, 0.0), float(last))
+    i = min(int(f), last - 1)
+    w = f - i
+    return values[i] * (1.0 - w) + values[i + 1] * w
+
+
+@njit(cache=True)
+def fly_windows_loop(
+    s0,
+    s_stop,
+    sdot0,
+    route_xy,
+    route_tan,
+    ds,
+    s_end_route,
+    v_profile,
+    slot_off,
+    next_free,
+    runout,
+    a_t,
+    max_lag,
+    free_lag,
+    conv_pos,
+    conv_vel,
+    max_steps,
+    centers,
+    radii,
+    edges,
+    owner,
+    centroids,
+    poly_clearance,
+    cfg,
+    use_loop,
+    dt,
+):
+    """``planner.fly_windows``' loop, compiled: every window at once until each is back on
+    its slots. Returns the records (K, B[, N, 2]) of s, positions, velocities and
+    accelerations, each window's last step (−1: stuck), and the final s and positions."""
+    nb, n = len(s0), slot_off.shape[0]
+    last = route_xy.shape[0] - 1
+    m = len(radii) + len(owner)
+    s = s0.copy()
+    sdot = sdot0.copy()
+    xy = np.zeros((nb, 2))
+    tan = np.zeros((nb, 2))
+    for b in range(nb):
+        xy[b, 0], xy[b, 1], tan[b, 0], tan[b, 1] = _route_at(route_xy, route_tan, ds, s[b])
+    p = np.zeros((nb, n, 2))
+    v = np.zeros((nb, n, 2))
+    for b in range(nb):
+        for i in range(n):
+            for c in range(2):
+                p[b, i, c] = xy[b, c] + slot_off[i, c]
+                v[b, i, c] = sdot[b] * tan[b, c]
+    side = np.zeros((nb, n, m), np.int8)
+    goal_idx = np.zeros((nb, n), np.int64)
+    done_at = np.full(nb, -1, np.int64)
+    cap = 256
+    rec_s = np.zeros((cap, nb))
+    rec_p = np.zeros((cap, nb, n, 2))
+    rec_v = np.zeros((cap, nb, n, 2))
+    rec_a = np.zeros((cap, nb, n, 2))
+    goal = np.zeros((nb, n, 2))
+    gvel = np.zeros((nb, n, 2))
+    blocked = np.zeros((nb, n), np.bool_)
+    steps = 0
+    for k_out in range(max_steps):
+        for b in range(nb):
+            k = min(int(s[b] / ds), last)
+            for i in range(n):
+                nxt = next_free[k, i]
+                want = min(nxt + runout, last) if nxt > k else k
+                if want > goal_idx[b, i]:
+                    goal_idx[b, i] = want
+                blocked[b, i] = goal_idx[b, i] > k
+                for c in range(2):
+                    if blocked[b, i]:
+                        goal[b, i, c] = route_xy[goal_idx[b, i], c] + slot_off[i, c]
+                        gvel[b, i, c] = 0.0
+                    else:
+                        goal[b, i, c] = xy[b, c] + slot_off[i, c]
+                        gvel[b, i, c] = sdot[b] * tan[b, c]
+        p, v, acc = step_compiled(
+            p, v, side, goal, gvel, centers, radii, edges, owner, centroids,
+            poly_clearance, cfg, use_loop, dt,
+        )  # fmt: skip
+        finished = np.zeros(nb, np.bool_)
+        for b in range(nb):
+            lag = -np.inf
+            for i in range(n):
+                if not blocked[b, i]:
+                    behind = (goal[b, i, 0] - p[b, i, 0]) * tan[b, 0] + (
+                        goal[b, i, 1] - p[b, i, 1]
+                    ) * tan[b, 1]
+                    behind += sdot[b] * dt
+                    lag = max(lag, behind)
+            g = min(max((max_lag - lag) / (max_lag - free_lag), 0.0), 1.0)
+            profile = max(_at_grid(v_profile, s[b], ds), _at_grid(v_profile, s[b] + ds, ds))
+            sd = min(max(profile * g, sdot[b] - a_t * dt), sdot[b] + a_t * dt)
+            sdot[b] = min(sd, profile)
+            s[b] = min(s[b] + sdot[b] * dt, s_end_route)
+            xy[b, 0], xy[b, 1], tan[b, 0], tan[b, 1] = _route_at(route_xy, route_tan, ds, s[b])
+            on_slot = True
+            vel_ok = True
+            for i in range(n):
+                ex = p[b, i, 0] - (xy[b, 0] + slot_off[i, 0])
+                ey = p[b, i, 1] - (xy[b, 1] + slot_off[i, 1])
+                if not ex * ex + ey * ey < conv_pos * conv_pos:
+                    on_slot = False
+                wx = v[b, i, 0] - sdot[b] * tan[b, 0]
+                wy = v[b, i, 1] - sdot[b] * tan[b, 1]
+                if not wx * wx + wy * wy < conv_vel * conv_vel:
+                    vel_ok = False
+            back = abs(sdot[b] - _at_grid(v_profile, s[b], ds)) < 1e-3
+            finished[b] = (
+                done_at[b] < 0 and s[b] >= s_stop[b] - 1e-9 and on_slot and vel_ok and back
+            )
+        if steps == cap:  # grow the records
+            cap *= 2
+            rs, rp, rv, ra = rec_s, rec_p, rec_v, rec_a
+            rec_s = np.zeros((cap, nb))
+            rec_p = np.zeros((cap, nb, n, 2))
+            rec_v = np.zeros((cap, nb, n, 2))
+            rec_a = np.zeros((cap, nb, n, 2))
+            rec_s[:steps], rec_p[:steps], rec_v[:steps], rec_a[:steps] = rs, rp, rv, ra
+        for b in range(nb):
+            rec_s[steps, b] = s[b]
+            for i in range(n):
+                for c in range(2):
+                    if finished[b]:
+                        rec_p[steps, b, i, c] = xy[b, c] + slot_off[i, c]
+                        rec_v[steps, b, i, c] = sdot[b] * tan[b, c]
+                    else:
+                        rec_p[steps, b, i, c] = p[b, i, c]
+                        rec_v[steps, b, i, c] = v[b, i, c]
+                    rec_a[steps, b, i, c] = acc[b, i, c]
+            if finished[b]:
+                done_at[b] = k_out
+        steps += 1
+        all_done = True
+        for b in range(nb):
+            if done_at[b] < 0:
+                all_done = False
+        if all_done:
+            break
+    return rec_s[:steps], rec_p[:steps], rec_v[:steps], rec_a[:steps], done_at, s, p

@@ -11,7 +11,8 @@ Pipeline (pure; no I/O):
    grid as running minima (``v²ᵢ = 2a_t·ds·i + minⱼ≤ᵢ(limⱼ − 2a_t·ds·j)``), so no Python loop
    over route points.
 4. Formation slots: route reference + lane-frame offsets (``gcs.planning.formation``).
-5. APF (``gcs.planning.apf``) only where it can act: a window opens when any slot comes within
+5. APF (``gcs.planning.apf``; step and window loop compiled, ``gcs.planning.apf_jit``) only
+   where it can act: a window opens when any slot comes within
    an obstacle's zone (or inside the braking envelope) and closes when every drone is back on
    its slot. Outside windows the APF's output *is* the slot (zero error, feed-forward velocity,
    no force), so the windowing is exact, not an approximation, and planning stays fast.
@@ -34,7 +35,7 @@ from scipy import ndimage
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell, runs, stamp_pass
 from gcs.geo import LocalFrame
-from gcs.planning import dose, refly, sorties
+from gcs.planning import apf, dose, refly, sorties
 from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, perp, step
 from gcs.planning.astar import NoPathError
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
@@ -449,6 +450,20 @@ def fly_windows(
         (sdot[:, None] * tan)[:, None, :] * np.ones((1, n, 1)),
         obs.count,
     )
+    if apf.USE_JIT and (jit := apf._jit()) is not None:
+        f = np.ascontiguousarray
+        S, P, V, A, done_at, s_fin, p_fin = jit.fly_windows_loop(
+            f(s, float), f(s_stop, float), f(sdot, float), f(route.xy, float),
+            f(route.tangent, float), float(ds), s_end_route, f(v, float), f(slot_off, float),
+            f(next_free, np.int64), int(runout), float(a_t), float(max_lag), float(free_lag),
+            CONVERGED_POS, CONVERGED_VEL, int(max_seconds / dt),
+            f(obs.centers.reshape(-1, 2), float), f(obs.radii, float), f(obs._edges, float),
+            f(obs._owner, np.int64), f(obs._centroids, float), float(obs.poly_clearance),
+            apf._packed(cfg), cfg.use_loop, float(dt),
+        )  # fmt: skip
+        if (done_at < 0).any():
+            _stuck(int(np.argmax(done_at < 0)), s_fin, p_fin, route, slot_off, obs)
+        return _window_flights(windows, done_at, S, P, V, A)
     goal_idx = np.zeros((b_count, n), dtype=int)
     sub = dt
     rec_s, rec_p, rec_v, rec_a = [], [], [], []
@@ -497,19 +512,20 @@ def fly_windows(
         if (done_at >= 0).all():
             break
     else:
-        stuck = int(np.argmax(done_at < 0))
-        xy_stuck, _, _ = _route_at(route, s[stuck : stuck + 1])
-        slot = xy_stuck[0] + slot_off
-        drone = int(np.argmax(np.linalg.norm(state.p[stuck] - slot, axis=1)))
-        d, _, centre = obs.distances(state.p[stuck, drone][None])
-        j = int(np.argmin(d[0]))
-        raise PlanningError(
-            f"the formation is stuck near s = {s[stuck]:.1f} m of the route (at "
-            f"{xy_stuck[0, 0]:.1f}, {xy_stuck[0, 1]:.1f}): drone {drone} at "
-            f"({state.p[stuck, drone, 0]:.1f}, {state.p[stuck, drone, 1]:.1f}) cannot get round "
-            f"the obstacle at ({centre[0, j, 0]:.1f}, {centre[0, j, 1]:.1f})"
-        )
+        _stuck(int(np.argmax(done_at < 0)), s, state.p, route, slot_off, obs)
     S, P, V, A = (np.stack(r) for r in (rec_s, rec_p, rec_v, rec_a))
+    return _window_flights(windows, done_at, S, P, V, A)
+
+
+def _window_flights(
+    windows: list[tuple[float, float]],
+    done_at: np.ndarray,
+    S: np.ndarray,
+    P: np.ndarray,
+    V: np.ndarray,
+    A: np.ndarray,
+) -> list[WindowFlight]:
+    """Each window's records up to the step it finished on."""
     return [
         WindowFlight(
             s_start=windows[b][0],
@@ -518,8 +534,25 @@ def fly_windows(
             vel=V[: done_at[b] + 1, b],
             acc=A[: done_at[b] + 1, b],
         )
-        for b in range(b_count)
+        for b in range(len(windows))
     ]
+
+
+def _stuck(
+    stuck: int, s: np.ndarray, p: np.ndarray, route: Route, slot_off: np.ndarray, obs: Obstacles
+) -> None:
+    """Raise the PlanningError naming the drone of window ``stuck`` that did not get round."""
+    xy_stuck, _, _ = _route_at(route, s[stuck : stuck + 1])
+    slot = xy_stuck[0] + slot_off
+    drone = int(np.argmax(np.linalg.norm(p[stuck] - slot, axis=1)))
+    d, _, centre = obs.distances(p[stuck, drone][None])
+    j = int(np.argmin(d[0]))
+    raise PlanningError(
+        f"the formation is stuck near s = {s[stuck]:.1f} m of the route (at "
+        f"{xy_stuck[0, 0]:.1f}, {xy_stuck[0, 1]:.1f}): drone {drone} at "
+        f"({p[stuck, drone, 0]:.1f}, {p[stuck, drone, 1]:.1f}) cannot get round "
+        f"the obstacle at ({centre[0, j, 0]:.1f}, {centre[0, j, 1]:.1f})"
+    )
 
 
 def fly_formation(

@@ -74,3 +74,49 @@ def test_polygon_distances_match_shapely_inside_and_out() -> None:
     np.testing.assert_allclose(n, n_ref, atol=1e-12)
     np.testing.assert_allclose(c, c_ref, atol=1e-12)
     assert (d_ref < -0.5).any()  # some points inside a building, signed negative
+
+
+@pytest.mark.parametrize("name", ["paper_field.json", "many_obstacles.json"])
+def test_compiled_plans_are_the_numpy_plans(name: str) -> None:
+    """The compiled window loop (apf_jit.fly_windows_loop) and step plan sample for sample
+    what the numpy loop and step plan (many_obstacles has a building: polygon edges)."""
+    from pathlib import Path
+
+    from gcs.planning.field import load_field_spec
+    from gcs.planning.plan import PlanParams
+    from gcs.planning.planner import plan_field
+
+    field = load_field_spec(Path(__file__).parents[3] / "examples" / name)
+    plans = []
+    for jit in (True, False):
+        apf.USE_JIT = jit
+        try:
+            plans.append(plan_field(field, PlanParams()))
+        finally:
+            apf.USE_JIT = True
+    fast, ref = plans
+    for a, b in zip(fast.drones, ref.drones, strict=True):
+        for col in ("t", "x", "y", "vx", "vy", "ax", "ay", "spray"):
+            assert getattr(a.samples, col) == getattr(b.samples, col), (name, a.index, col)
+
+
+def test_a_stuck_formation_is_named_the_same_either_way() -> None:
+    from shapely.geometry import box
+
+    from gcs.planning.field import CircleObstacle, Field
+    from gcs.planning.plan import PlanParams
+    from gcs.planning.planner import PlanningError, plan_field
+
+    tree = CircleObstacle((75.0, 7.5), 3.0, 8.0, "tree")  # dead on the leader's line
+    field = Field(boundary=box(0, 0, 150, 30), obstacles=(tree,), origin=(8.5, 47.4))
+    no_loop = PlanParams(apf=PlanParams().apf.model_copy(update={"mu": 0.0}))
+    messages = []
+    for jit in (True, False):
+        apf.USE_JIT = jit
+        try:
+            with pytest.raises(PlanningError, match="stuck") as e:
+                plan_field(field, no_loop)
+        finally:
+            apf.USE_JIT = True
+        messages.append(str(e.value))
+    assert messages[0] == messages[1]
