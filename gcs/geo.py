@@ -52,6 +52,7 @@ __all__ = [
 
 
 _PER_THREAD = threading.local()
+LATTICE_M = 10.0  # LocalFrame.track_to_lonlat's lattice spacing
 
 
 def _transformer(lon0: float, lat0: float) -> pyproj.Transformer:
@@ -137,6 +138,40 @@ class LocalFrame:
         lon, lat = self._tr.transform(x_a, y_a, direction=pyproj.enums.TransformDirection.INVERSE)
         scalar = x_a.ndim == 0
         return _out(np.asarray(lon, float), scalar), _out(np.asarray(lat, float), scalar)
+
+    def track_to_lonlat(
+        self, x: ArrayLike, y: ArrayLike, spacing: float = LATTICE_M
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`to_lonlat` for many points close together (a plan's samples): the exact
+        projection of a lattice ``spacing`` metres apart over their bounding box, bilinearly
+        interpolated. The map is smooth (second derivatives ~ 1/R per metre), so the error is
+        ≲ spacing²/(8R) — a few µm at 10 m, far below the plan's 1e-8° (1 mm) rounding; it is
+        exact at the lattice nodes. Falls back to :meth:`to_lonlat` when the lattice would
+        not be much smaller than the points."""
+        xs, ys = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+        if xs.size == 0 or not (np.isfinite(xs).all() and np.isfinite(ys).all()):
+            lon, lat = self.to_lonlat(xs, ys)
+            return np.asarray(lon, float), np.asarray(lat, float)
+        x0, y0 = float(xs.min()), float(ys.min())
+        nx = int((float(xs.max()) - x0) // spacing) + 2
+        ny = int((float(ys.max()) - y0) // spacing) + 2
+        if nx * ny * 4 > xs.size or abs(self._lat0) > 80.0:  # near a pole lon is not smooth
+            lon, lat = self.to_lonlat(xs, ys)
+            return np.asarray(lon, float), np.asarray(lat, float)
+        gx, gy = np.meshgrid(x0 + spacing * np.arange(nx), y0 + spacing * np.arange(ny))
+        glon, glat = (np.asarray(a).reshape(gx.shape) for a in self.to_lonlat(gx, gy))
+        glon = self._lon0 + (glon - self._lon0 + 180.0) % 360.0 - 180.0  # no jump at ±180°
+        fx, fy = (xs - x0) / spacing, (ys - y0) / spacing
+        i = np.minimum(fx.astype(int), nx - 2)
+        j = np.minimum(fy.astype(int), ny - 2)
+        u, v = fx - i, fy - j
+        w00, w10, w01, w11 = (1 - u) * (1 - v), u * (1 - v), (1 - u) * v, u * v
+
+        def at(g: np.ndarray) -> np.ndarray:
+            return g[j, i] * w00 + g[j, i + 1] * w10 + g[j + 1, i] * w01 + g[j + 1, i + 1] * w11
+
+        lon = at(glon)
+        return np.where(np.abs(lon) > 180.0, (lon + 180.0) % 360.0 - 180.0, lon), at(glat)
 
     def points_to_enu(self, lonlat: ArrayLike) -> np.ndarray:
         """(N, 2|3) [lon, lat(, alt)] → (N, 2|3) [x, y(, z)]; a third column passes through."""

@@ -891,10 +891,9 @@ def drone_plans(
     n = pos.shape[1]
     z = np.full(len(t), height)
     zeros = np.zeros(len(t))
-    # one projection call for every sample of every drone (each call has a fixed cost)
+    # one projection for every sample of every drone (a lattice: LocalFrame.track_to_lonlat)
     lon_all, lat_all = (
-        np.reshape(a, pos.shape[:2])
-        for a in frame.to_lonlat(pos[..., 0].ravel(), pos[..., 1].ravel())
+        np.reshape(a, pos.shape[:2]) for a in frame.track_to_lonlat(pos[..., 0], pos[..., 1])
     )
     drones = []
     for i in range(n):

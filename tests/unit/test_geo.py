@@ -181,3 +181,20 @@ def test_wrap_pi_half_open_interval() -> None:
     assert wrap_pi(-0.5) == -0.5
     w = wrap_pi(np.linspace(-50, 50, 1001))
     assert np.all((w > -math.pi) & (w <= math.pi))
+
+
+@pytest.mark.parametrize("lon0", [8.5, 179.9995, -179.9999])
+@pytest.mark.parametrize("lat0", [0.0, 47.4, 79.9])
+def test_track_to_lonlat_is_the_projection_to_micrometres(lon0: float, lat0: float) -> None:
+    """The lattice shortcut a plan's samples take: within 20 µm of the exact projection,
+    also across the antimeridian (no wrap jump)."""
+    fr = LocalFrame(lon0, lat0)
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(-50, 250, 20_000), rng.uniform(-70, 90, 20_000)
+    lon, lat = fr.track_to_lonlat(x, y)
+    lon_ref, lat_ref = fr.to_lonlat(x, y)
+    err = GEOD.inv(lon, lat, lon_ref, lat_ref)[2]
+    assert np.max(err) < 2e-5 and np.all(np.abs(lon) <= 180.0)
+    # few points, or a pole's neighbourhood: the exact projection itself
+    few = fr.track_to_lonlat(x[:10], y[:10])
+    assert np.array_equal(few[0], fr.to_lonlat(x[:10], y[:10])[0])
