@@ -511,6 +511,14 @@ class MissionService:
             except PreflightError as e:
                 await self._note(am, f"gap re-fly {k} refused: {e}", "fault")
                 break
+            except RuntimeError as e:  # a LinkError, or aborted during take-off
+                log.warning("mission %s: gap re-fly %d: %s", am.id, k, e)
+                await self._note(am, f"gap re-fly {k} failed: {e}", "fault")
+                for i in rt.active:  # no stream sees them down: home any still armed
+                    if rt.links[i].state().armed:
+                        with contextlib.suppress(LinkError):
+                            await rt.links[i].rtl()
+                break
             finally:
                 await self._sync(am)
                 after = am.coverage.coverage()

@@ -60,6 +60,7 @@ from gcs.planning.planner import (
     closest_pair,
     curvature_metrics,
     drone_plans,
+    drop_short_runs,
     effective_apf,
     fly_refly,
     lane_lines,
@@ -247,7 +248,9 @@ def plan_gap_refly(
     if len(flying) > 1:
         best = max(flying, key=lambda i: sum(lg.length for lg in shares[i]))
         every = [lg for sh in shares for lg in sh]
-        attempts.append([every if i == best else [] for i in range(n)])
+        left_l = float(fleet.spray_left_l[best])
+        if math.isnan(left_l) or left_l >= sum(lg.length for lg in every) * litres_per_metre(base):
+            attempts.append([every if i == best else [] for i in range(n)])
     sep_need = effective_apf(params).separation
     for share in attempts:
         flyers = [i for i in range(n) if share[i]]
@@ -280,6 +283,7 @@ def plan_gap_refly(
             pos[1 + d + m :, i] = e.pos[-1]
             flags[1 + d : 1 + d + m, i] = pumps[j]
             k_end[i] = d + m
+        flags = drop_short_runs(flags, math.ceil(params.min_spray_on / params.dt))
         if not flags.any():
             return None  # no leg where its disc would land on enough unsprayed ground
         fly_pos = pos[:, flyers]
