@@ -42,7 +42,7 @@ from gcs.mission.preflight import PreflightError
 from gcs.mission.runtime import MissionConfig, MissionRuntime, wait_for
 from gcs.mission.state import Phase
 from gcs.planning.field import Field
-from gcs.planning.gaps import FleetState, closable_missed_m2, plan_gap_refly
+from gcs.planning.gaps import RUNTIME_GAIN, FleetState, closable_missed_m2, plan_gap_refly
 from gcs.planning.plan import Plan
 from gcs.store import NewEvent, Store
 from gcs.vehicle.link import LinkError, VehicleLink
@@ -467,6 +467,7 @@ class MissionService:
                 np.array(am.coverage.passes),
                 self.fleet_state(am),
                 cfg.refly_min_area_m2,
+                RUNTIME_GAIN / 2 ** (k - 1),  # each round sprays what the last left
             )
             if g is None:
                 await self._note(

@@ -17,7 +17,11 @@ lines the legs run on); and for each vehicle where it is (plan ENU), whether it 
 Legs. Exactly the planner's re-fly (``planner.refly_legs``): missed regions of at least
 ``min_area_m2`` (and ``refly.gap_legs``' mean-width rule) cut into the main passes' lane
 strips, plus contour legs round obstacles where the disc adds mostly unsprayed ground; pumps
-on where ``REFLY_GAIN`` of the disc is unsprayed (``planner.refly_flags``).
+on where ``RUNTIME_GAIN`` (a quarter) of the disc's sprayable part is unsprayed
+(``planner.refly_flags``), half the plan's ``REFLY_GAIN``: a plan weighs missed and
+over-sprayed ground the same, but a re-fly runs because the operator set a missed target, and
+a gap at a lane's end or beside a detour is mostly ringed by sprayed ground. The service
+halves it each round (``gain``): what one round judged not worth a disc, the next sprays.
 
 Who flies them. Regions, largest first, each to the nearest drone (counting the legs it has
 already been given, ``refly.assign``'s cost) among those that can fly and have spray left for
@@ -70,6 +74,8 @@ from gcs.planning.planner import (
     refly_transits,
     sprayable_region,
 )
+
+RUNTIME_GAIN = 0.25  # pump on along a re-fly leg where this share of the disc is unsprayed
 
 
 @dataclass(frozen=True)
@@ -212,6 +218,7 @@ def plan_gap_refly(
     passes: np.ndarray,
     fleet: FleetState,
     min_area_m2: float = 1.0,
+    gain: float = RUNTIME_GAIN,
 ) -> GapRefly | None:
     """A re-fly plan over what ``passes`` (on ``grid``) leaves missed, or None when no region
     of ``min_area_m2`` or more yields a leg any vehicle can fly (see the module docstring)."""
@@ -232,7 +239,7 @@ def plan_gap_refly(
         fld, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
     )
     legs, todo = refly_legs(
-        fld, params, clearance, coarse, count, heading, lines, sprayable, min_area=min_area_m2
+        fld, params, clearance, coarse, count, heading, lines, sprayable, min_area_m2, gain
     )
     if not legs:
         return None
@@ -274,7 +281,7 @@ def plan_gap_refly(
         acc = np.zeros_like(pos)
         flags = np.zeros((k, n), bool)
         k_end = np.ones(n, int)
-        pumps = refly_flags(coarse, count, todo, ext, params.spray_radius)
+        pumps = refly_flags(coarse, count, todo, ext, params.spray_radius, gain)
         for j, i in enumerate(flyers):
             e, d, m = ext[j], int(delay[j]), len(ext[j].pos)
             pos[:, i] = begin[j]

@@ -1111,6 +1111,7 @@ def refly_legs(
     lines: np.ndarray,
     sprayable: shapely.Geometry,
     min_area: float = 2.0,
+    gain: float = REFLY_GAIN,
 ) -> tuple[list[refly.Leg], np.ndarray]:
     """Re-fly legs over the cells ``count`` (passes per cell on ``grid``) leaves unsprayed:
     lane-line legs on ``lines`` and obstacle contour legs; and the share of a spray disc
@@ -1132,7 +1133,7 @@ def refly_legs(
         [o.footprint for o in field.obstacles],
         keep_off + REFLY_CONTOUR_OFFSET,
         allowed,
-        lambda xy: share_at(grid, todo, xy) >= REFLY_GAIN,
+        lambda xy: share_at(grid, todo, xy) >= gain,
         first_region=max((lg.region for lg in legs), default=0) + 1,
     )
     return legs, todo
@@ -1176,11 +1177,12 @@ def refly_flags(
     todo: np.ndarray,
     ext: list[refly.Extension],
     radius: float,
+    gain: float = REFLY_GAIN,
 ) -> list[np.ndarray]:
-    """Pump flags along each drone's re-fly extension: straight legs where ``REFLY_GAIN`` of
+    """Pump flags along each drone's re-fly extension: straight legs where ``gain`` of
     the disc is unsprayed (``todo``), then contour legs where they still spray more missed
     ground than sprayed ground (``refly.greedy_pump``, judged after every straight leg)."""
-    flags = [e.spray & ~e.contour & (share_at(grid, todo, e.pos) >= REFLY_GAIN) for e in ext]
+    flags = [e.spray & ~e.contour & (share_at(grid, todo, e.pos) >= gain) for e in ext]
     if any(e.contour.any() for e in ext):
         stamps = count.astype(np.int32)
         for e, f in zip(ext, flags, strict=True):

@@ -212,7 +212,37 @@ def gap_legs(
                 if isinstance(part, shapely.LineString) and part.length >= min_leg:
                     xy = np.asarray(part.coords)
                     legs.append(Leg(xy[0], xy[-1], int(region)))
-    return legs
+    return _merge_on_lines(legs, heading)
+
+
+def _merge_on_lines(legs: list[Leg], heading: float) -> list[Leg]:
+    """Legs of two regions on one strip line that overlap (the two horns of a crescent at a
+    lane's end) flown once: their union, under the first one's region."""
+    c, s = math.cos(heading), math.sin(heading)
+    by_line: dict[float, list[tuple[float, float, Leg]]] = {}
+    for lg in legs:
+        a = sorted((float(lg.start @ (c, s)), float(lg.end @ (c, s))))
+        mid = round(float(-lg.start[0] * s + lg.start[1] * c), 3)
+        by_line.setdefault(mid, []).append((a[0], a[1], lg))
+    out: list[Leg] = []
+    for mid, items in by_line.items():
+        items.sort(key=lambda x: x[0])
+        lo, hi, first = items[0]
+        for a0, a1, lg in items[1:]:
+            if a0 <= hi + 1e-6:
+                hi = max(hi, a1)
+                continue
+            out.append(_leg_on(lo, hi, mid, c, s, first.region))
+            lo, hi, first = a0, a1, lg
+        out.append(_leg_on(lo, hi, mid, c, s, first.region))
+    return out
+
+
+def _leg_on(a0: float, a1: float, mid: float, c: float, s: float, region: int) -> Leg:
+    """The leg from along-track ``a0`` to ``a1`` on the line ``mid`` across the lanes."""
+    p0 = np.array([a0 * c - mid * s, a0 * s + mid * c])
+    p1 = np.array([a1 * c - mid * s, a1 * s + mid * c])
+    return Leg(p0, p1, region)
 
 
 def greedy_pump(

@@ -136,3 +136,18 @@ def test_nothing_to_re_fly_when_the_map_is_covered(flown) -> None:
     assert plan_gap_refly(fld, plan, grid, full, _fleet(3)) is None
     with pytest.raises(ValueError, match="3 drones"):
         plan_gap_refly(fld, plan, grid, full, _fleet(2))
+
+
+def test_a_lower_gain_sprays_what_a_round_left(flown) -> None:
+    """The service halves the gain each round: more of the missed ground gets a disc."""
+    fld, plan, grid, count = flown
+    left = []
+    for gain in (0.25, 0.125):
+        g = plan_gap_refly(fld, plan, grid, count, _fleet(3), gain=gain)
+        assert g is not None
+        tr = g.plan.trajectories()
+        after = count + passes_per_cell(
+            grid, [tr[i].position[:, :2] for i in g.flyers], [tr[i].spray for i in g.flyers], 1.5
+        )
+        left.append(figures(grid, after).missed_m2)
+    assert left[1] < left[0], left

@@ -149,3 +149,15 @@ def test_the_re_fly_pump_sprays_missed_ground_and_spares_sprayed_ground() -> Non
     may = x > 4.0
     grid, count = _grid_with_gap(box(0, 3, 10, 6))
     assert not refly.greedy_pump(grid, count >= 1, track, may, 1.5)[~may].any()
+
+
+def test_two_regions_on_one_lane_line_get_one_leg() -> None:
+    # the two horns of a crescent at a lane's end: two regions, one strip line between them
+    horns = box(15, 3, 18, 4.4).union(box(15, 4.6, 18, 6))
+    grid, count = _grid_with_gap(horns)
+    lines = np.array([1.5, 4.5, 7.5, 10.5])
+    legs = refly.gap_legs(grid, count, 0.0, 1.5, box(0, 0, 20, 12), lines=lines)
+    on_line = [lg for lg in legs if lg.start[1] == pytest.approx(4.5)]
+    assert len(on_line) == 1, legs
+    xs = sorted([on_line[0].start[0], on_line[0].end[0]])
+    assert xs[0] == pytest.approx(15.0, abs=0.15) and xs[1] == pytest.approx(18.0, abs=0.15)
