@@ -889,32 +889,34 @@ def drone_plans(
     """The plan document's drones from the flight's (K, N, …) arrays: drone i's samples end
     at ``k_end[i]`` (its own share), flown at ``height``, with lon/lat through ``frame``."""
     n = pos.shape[1]
-    z = np.full(len(t), height)
-    zeros = np.zeros(len(t))
+    # the columns every drone shares, made once and sliced per drone
+    t_all, yaw_all = _r(t, 3), _r(yaw, 4)
+    z_all, zeros = [round(float(height), 3)] * len(t), [0.0] * len(t)
     # one projection for every sample of every drone (a lattice: LocalFrame.track_to_lonlat)
     lon_all, lat_all = (
         np.reshape(a, pos.shape[:2]) for a in frame.track_to_lonlat(pos[..., 0], pos[..., 1])
     )
     drones = []
     for i in range(n):
-        k = slice(0, int(k_end[i]) + 1)  # a drone's samples end when its own share does
+        m = int(k_end[i]) + 1
+        k = slice(0, m)  # a drone's samples end when its own share does
         drones.append(
             DronePlan(
                 index=i,
                 role="leader" if i == 0 else "follower",
                 offset=(float(offsets[i, 0]), float(offsets[i, 1])),
                 samples=Samples.model_construct(  # built here from floats: no re-validation
-                    t=_r(t[k], 3),
+                    t=t_all[:m],
                     x=_r(pos[k, i, 0], 4),
                     y=_r(pos[k, i, 1], 4),
-                    z=_r(z[k], 3),
+                    z=z_all[:m],
                     vx=_r(vel[k, i, 0], 4),
                     vy=_r(vel[k, i, 1], 4),
-                    vz=_r(zeros[k], 1),
+                    vz=zeros[:m],
                     ax=_r(acc[k, i, 0], 4),
                     ay=_r(acc[k, i, 1], 4),
-                    az=_r(zeros[k], 1),
-                    yaw=_r(yaw[k], 4),
+                    az=zeros[:m],
+                    yaw=yaw_all[:m],
                     spray=flags[k, i].tolist(),
                     lon=_r(lon_all[k, i], 8),
                     lat=_r(lat_all[k, i], 8),
