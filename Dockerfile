@@ -13,11 +13,14 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY gcs/ gcs/
 RUN pip install --no-cache-dir '.[postgres]'
+# the planner's numba code compiled at build time into a cache the service reads
+ENV NUMBA_CACHE_DIR=/app/numba-cache
+RUN python -m gcs.planning.planner
 COPY --from=web /src/web/ web/
 COPY examples/ examples/
 # The service listens on 8000 (HTTP) and on 14540-14544/udp for the autopilots' offboard links.
 EXPOSE 8000 14540-14544/udp
-RUN useradd --create-home gcs && mkdir -p /data && chown gcs /data
+RUN useradd --create-home gcs && mkdir -p /data && chown gcs /data && chown -R gcs /app/numba-cache
 USER gcs
 ENV GCS_HOST=0.0.0.0 GCS_PORT=8000 GCS_DATA_DIR=/data
 HEALTHCHECK --interval=10s --timeout=3s CMD python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health')"

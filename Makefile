@@ -33,14 +33,17 @@ lint: $(STAMP)
 # The store's PostgreSQL tests run against a scratch server .ci/postgres.sh starts (and
 # installs with apt-get when missing); under CI a server that cannot start fails the run.
 test: lint web chromium
+	$(PY) -m gcs.planning.planner  # numba: compile once into its cache, not inside each test
 	url="$$(bash .ci/postgres.sh)" || { [ -z "$$CI" ] || exit 1; url=""; }; \
 	GCS_TEST_POSTGRES_URL="$$url" $(VENV)/bin/pytest -q; rc=$$?; \
 	[ -z "$$url" ] || bash .ci/postgres.sh stop; exit $$rc
 
 demo: $(STAMP)
+	$(PY) -m gcs.planning.planner
 	$(VENV)/bin/gcs demo
 
 bench: $(STAMP)
+	$(PY) -m gcs.planning.planner
 	$(PY) bench/run_all.py
 
 clean:

@@ -400,13 +400,6 @@ def _packed(cfg: ApfConfig) -> np.ndarray:
     return _jit().pack(cfg)
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the compiled step: one tiny step."""
-    obs = Obstacles(centers=np.array([[5.0, 0.0]]), radii=np.array([1.0]))
-    state = new_state(np.array([[0.0, 0.0], [0.0, 3.0]]), np.zeros((2, 2)), obs.count)
-    step(state, np.array([[4.0, 0.0], [4.0, 3.0]]), np.zeros((2, 2)), obs, ApfConfig(), 0.1)
-
-
 def envelope(gap: np.ndarray, a: float, dt: float) -> np.ndarray:
     """Largest closing speed that braking at ``a`` can still stop within ``gap`` metres.
 

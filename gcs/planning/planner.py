@@ -1331,6 +1331,17 @@ def _r(a: np.ndarray, nd: int) -> list[float]:
     return np.round(np.asarray(a, dtype=float), nd).tolist()
 
 
+def warm_up() -> float:
+    """Compile the planner's numba code (``gcs.planning.apf_jit``), or load it from numba's
+    on-disk cache: a tiny plan round a tree. A first compile takes ~15 s of CPU; ``make test``
+    and the Docker build run this once so no request (or test) waits for it. Returns the
+    seconds it took."""
+    t0 = time.perf_counter()
+    tree = CircleObstacle((10.0, 5.0), 1.0, 5.0, "tree")
+    plan_field(Field(boundary=shapely.box(0, 0, 20, 10), obstacles=(tree,)), PlanParams(drones=2))
+    return time.perf_counter() - t0
+
+
 def predict_coverage(field: Field, plan: Plan, resolution: float = COVERAGE_RESOLUTION) -> Plan:
     """The plan with its predicted missed and over-sprayed shares filled in.
 
@@ -1350,3 +1361,7 @@ def predict_coverage(field: Field, plan: Plan, resolution: float = COVERAGE_RESO
         }
     )
     return plan.model_copy(update={"metrics": metrics})
+
+
+if __name__ == "__main__":  # python -m gcs.planning.planner: compile (see warm_up)
+    print(f"planner compiled in {warm_up():.1f} s")
