@@ -164,14 +164,14 @@ class LocalFrame:
         fx, fy = (xs - x0) / spacing, (ys - y0) / spacing
         i = np.minimum(fx.astype(int), nx - 2)
         j = np.minimum(fy.astype(int), ny - 2)
-        u, v = fx - i, fy - j
-        w00, w10, w01, w11 = (1 - u) * (1 - v), u * (1 - v), (1 - u) * v, u * v
-
-        def at(g: np.ndarray) -> np.ndarray:
-            return g[j, i] * w00 + g[j, i + 1] * w10 + g[j + 1, i] * w01 + g[j + 1, i + 1] * w11
-
-        lon = at(glon)
-        return np.where(np.abs(lon) > 180.0, (lon + 180.0) % 360.0 - 180.0, lon), at(glat)
+        u, v = (fx - i)[:, None], (fy - j)[:, None]
+        nodes = np.stack([glon.ravel(), glat.ravel()], axis=1)  # (ny·nx, 2) lon, lat
+        k = j * nx + i  # each point's lattice cell, by its lower-left node
+        lonlat = (nodes[k] * (1 - u) + nodes[k + 1] * u) * (1 - v) + (
+            nodes[k + nx] * (1 - u) + nodes[k + nx + 1] * u
+        ) * v
+        lon = lonlat[:, 0]
+        return np.where(np.abs(lon) > 180.0, (lon + 180.0) % 360.0 - 180.0, lon), lonlat[:, 1]
 
     def points_to_enu(self, lonlat: ArrayLike) -> np.ndarray:
         """(N, 2|3) [lon, lat(, alt)] → (N, 2|3) [x, y(, z)]; a third column passes through."""

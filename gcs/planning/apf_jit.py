@@ -434,7 +434,14 @@ def pack(cfg) -> np.ndarray:
     )  # fmt: skip
 
 
-__all__ = ["fly_windows_loop", "pack", "step_compiled"]
+__all__ = [
+    "circle_clearance",
+    "closest_pair_loop",
+    "curvature_loop",
+    "fly_windows_loop",
+    "pack",
+    "step_compiled",
+]
 
 
 @njit(cache=True)
@@ -602,3 +609,57 @@ def fly_windows_loop(
         if all_done:
             break
     return rec_s[:steps], rec_p[:steps], rec_v[:steps], rec_a[:steps], done_at, s, p
+
+
+@njit(cache=True)
+def circle_clearance(flat, centers, radii):
+    """``planner.obstacle_clearance`` over circles: distance of each (M, 2) point to the
+    nearest circle's edge (inf with no circles)."""
+    out = np.full(flat.shape[0], np.inf)
+    for k in range(flat.shape[0]):
+        best = np.inf
+        for j in range(centers.shape[0]):
+            d = math.hypot(flat[k, 0] - centers[j, 0], flat[k, 1] - centers[j, 1]) - radii[j]
+            best = min(best, d)
+        out[k] = best
+    return out
+
+
+@njit(cache=True)
+def closest_pair_loop(pos):
+    """``planner.closest_pair``: (distance, sample, a, b) of the closest two drones; the first
+    such pair in (sample, a, b) order, as numpy's argmin over the upper-triangle pairs."""
+    best, kb, ab, bb = np.inf, 0, 0, 0
+    n = pos.shape[1]
+    for k in range(pos.shape[0]):
+        for a in range(n):
+            for b in range(a + 1, n):
+                d = math.hypot(pos[k, a, 0] - pos[k, b, 0], pos[k, a, 1] - pos[k, b, 1])
+                if d < best:
+                    best, kb, ab, bb = d, k, a, b
+    return best, kb, ab, bb
+
+
+@njit(cache=True)
+def curvature_loop(vel, acc, moving):
+    """``planner.curvature_metrics``: max |v×a|/|v|³ over moving samples, and the mean per
+    drone sum of |Δheading| (wrapped to ±π, as ``np.unwrap``) between its moving samples."""
+    kappa, total = 0.0, 0.0
+    for i in range(vel.shape[1]):
+        prev, have = 0.0, False
+        for k in range(vel.shape[0]):
+            vx, vy = vel[k, i, 0], vel[k, i, 1]
+            speed = math.hypot(vx, vy)
+            if speed <= moving:
+                continue
+            cross = abs(vx * acc[k, i, 1] - vy * acc[k, i, 0])
+            kappa = max(kappa, cross / speed**3)
+            h = math.atan2(vy, vx)
+            if have:
+                d = h - prev
+                dd = (d + math.pi) % (2.0 * math.pi) - math.pi
+                if dd == -math.pi and d > 0:
+                    dd = math.pi
+                total += abs(dd)
+            prev, have = h, True
+    return kappa, total / vel.shape[1]

@@ -631,9 +631,9 @@ def fly_formation(
         a_all = np.gradient(v_all, h, axis=0)
         ts.append(times)
         ss.append(np.interp(times, grid_t, grid_s))
-        poss.append(_interp_rows(times, grid_t, p_all))
-        vels.append(_interp_rows(times, grid_t, v_all))
-        accs.append(_interp_rows(times, grid_t, a_all))
+        poss.append(_interp_uniform(times, t0, h, p_all))
+        vels.append(_interp_uniform(times, t0, h, v_all))
+        accs.append(_interp_uniform(times, t0, h, a_all))
         t_next = float(times[-1]) + dt if len(times) else t_next
         offset = float(w_t[-1]) - float(np.interp(f.s_end, route.s, tau))
     if not ss or ss[-1][-1] < s_end - 1e-9:
@@ -667,11 +667,13 @@ def profile_at(
     return s, v[i] + a * tt, a
 
 
-def _interp_rows(times: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Linear interpolation of (G, …) values at ``times`` along axis 0."""
-    flat = values.reshape(len(grid), -1)
-    out = np.stack([np.interp(times, grid, flat[:, j]) for j in range(flat.shape[1])], axis=1)
-    return out.reshape(len(times), *values.shape[1:])
+def _interp_uniform(times: np.ndarray, t0: float, h: float, values: np.ndarray) -> np.ndarray:
+    """Linear interpolation at ``times`` of (G, …) ``values`` sampled at t0 + h·k, clamped
+    at both ends (``np.interp`` row by row, without its search)."""
+    f = np.clip((times - t0) / h, 0.0, len(values) - 1.0)
+    i = np.minimum(f.astype(int), len(values) - 2)
+    w = (f - i).reshape(-1, *([1] * (values.ndim - 1)))
+    return values[i] * (1.0 - w) + values[i + 1] * w
 
 
 def spray_flags(
@@ -718,9 +720,10 @@ def spray_flags(
         & (vx_lane * direction[:, None] >= 0.9 * speed)
         & (speed > 0.2)
     )
-    if ok.any():
-        inside = shapely.contains_xy(sprayable, pos[..., 0].ravel(), pos[..., 1].ravel())
-        ok &= inside.reshape(k, n)
+    if ok.any():  # the region test only where the lane rule lets the pump on
+        cand = np.nonzero(ok)
+        pts = pos[cand]
+        ok[cand] = shapely.contains_xy(sprayable, pts[:, 0], pts[:, 1])
     return ok
 
 
@@ -815,14 +818,19 @@ def sprayable_region(
 
 def obstacle_clearance(field: Field, pos: np.ndarray) -> np.ndarray:
     """Distance [m] from each point (…, 2) to the nearest obstacle footprint (inf if none)."""
-    flat = pos.reshape(-1, 2)
+    flat = np.ascontiguousarray(pos.reshape(-1, 2), dtype=float)
     best = np.full(len(flat), np.inf)
-    for o in field.obstacles:
-        if isinstance(o, CircleObstacle):
-            d = np.linalg.norm(flat - np.asarray(o.center), axis=1) - o.radius
+    circles = [o for o in field.obstacles if isinstance(o, CircleObstacle)]
+    if circles:
+        centers = np.array([o.center for o in circles], float).reshape(-1, 2)
+        radii = np.array([o.radius for o in circles], float)
+        if apf.USE_JIT and (jit := apf._jit()) is not None:
+            best = jit.circle_clearance(flat, centers, radii)
         else:
-            d = shapely.distance(o.polygon, shapely.points(flat))
-        best = np.minimum(best, d)
+            best = (np.linalg.norm(flat[:, None] - centers[None], axis=-1) - radii).min(axis=1)
+    for o in field.obstacles:
+        if not isinstance(o, CircleObstacle):
+            best = np.minimum(best, shapely.distance(o.polygon, shapely.points(flat)))
     return best.reshape(pos.shape[:-1])
 
 
@@ -831,6 +839,9 @@ def closest_pair(pos: np.ndarray) -> tuple[float, int, int, int]:
     n = pos.shape[1]
     if n < 2:
         return math.inf, 0, 0, 0
+    if apf.USE_JIT and (jit := apf._jit()) is not None:
+        d, k, a, b = jit.closest_pair_loop(np.ascontiguousarray(pos[..., :2], dtype=float))
+        return float(d), int(k), int(a), int(b)
     iu = np.triu_indices(n, 1)
     d = np.linalg.norm(pos[:, iu[0], :] - pos[:, iu[1], :], axis=-1)  # (K, pairs)
     k, pair = np.unravel_index(int(np.argmin(d)), d.shape)
@@ -839,6 +850,10 @@ def closest_pair(pos: np.ndarray) -> tuple[float, int, int, int]:
 
 def curvature_metrics(vel: np.ndarray, acc: np.ndarray, moving: float) -> tuple[float, float]:
     """Max curvature |v×a|/|v|³ [1/m] and mean per drone total heading change [rad]."""
+    if apf.USE_JIT and (jit := apf._jit()) is not None:
+        f = np.ascontiguousarray
+        kappa, total = jit.curvature_loop(f(vel, dtype=float), f(acc, dtype=float), moving)
+        return float(kappa), float(total)
     speed = np.linalg.norm(vel, axis=-1)
     cross = np.abs(vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0])
     mv = speed > moving

@@ -98,6 +98,49 @@ def test_compiled_plans_are_the_numpy_plans(name: str) -> None:
     for a, b in zip(fast.drones, ref.drones, strict=True):
         for col in ("t", "x", "y", "vx", "vy", "ax", "ay", "spray"):
             assert getattr(a.samples, col) == getattr(b.samples, col), (name, a.index, col)
+    skip = {"planning_time_s"}
+    assert fast.metrics.model_dump(exclude=skip) == ref.metrics.model_dump(exclude=skip)
+
+
+def test_compiled_flight_metrics_are_the_numpy_ones() -> None:
+    """Clearance to circles (and a building), the closest pair, curvature and heading change:
+    compiled and numpy agree, also on a tie and on drones that stop and turn back."""
+    from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
+    from gcs.planning.planner import closest_pair, curvature_metrics, obstacle_clearance
+
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(0, 40, (300, 4, 2))
+    pos[7, 2], pos[7, 3] = (5.0, 5.0), (5.0, 5.0625)  # two ties at 1/16 m: the first is named
+    pos[9, 0], pos[9, 1] = (9.0, 9.0), (9.0, 9.0625)
+    vel = rng.normal(0, 2, (300, 4, 2))
+    vel[50:60] = 0.0  # hovering: not moving, left out
+    vel[:, 1] *= -1.0  # headings across ±π
+    acc = rng.normal(0, 1, (300, 4, 2))
+    field = Field(
+        boundary=Polygon([(0, 0), (40, 0), (40, 40), (0, 40)]),
+        obstacles=(
+            CircleObstacle((10.0, 10.0), 2.0, 8.0, "tree"),
+            PolygonObstacle(L_BARN, 6.0, "building"),
+            CircleObstacle((30.0, 25.0), 4.0, 20.0, "tower"),
+        ),
+    )
+    out = []
+    for jit in (True, False):
+        apf.USE_JIT = jit
+        try:
+            out.append(
+                (
+                    obstacle_clearance(field, pos),
+                    closest_pair(pos),
+                    curvature_metrics(vel, acc, moving=0.5),
+                )
+            )
+        finally:
+            apf.USE_JIT = True
+    (c1, p1, k1), (c2, p2, k2) = out
+    np.testing.assert_allclose(c1, c2, atol=1e-12)
+    assert p1[1:] == p2[1:] == (7, 2, 3) and abs(p1[0] - p2[0]) < 1e-12
+    np.testing.assert_allclose(k1, k2, rtol=1e-12)
 
 
 def test_a_stuck_formation_is_named_the_same_either_way() -> None:
