@@ -169,14 +169,15 @@ class LiveGcs:
 def live_gcs(tmp_path: Path) -> Iterator[Callable[..., LiveGcs]]:
     made: list[tuple[SimFleet, LiveGcs]] = []
 
-    def make(count: int, absent: int = 0) -> LiveGcs:
-        """``count`` simulated vehicles, then ``absent`` configured where nothing runs."""
+    def make(count: int, absent: int = 0, speedup: float = SPEEDUP) -> LiveGcs:
+        """``count`` simulated vehicles, then ``absent`` configured where nothing runs;
+        ``speedup``: the simulator's pace (and the service's time scale)."""
         cfg = FleetConfig(
             count=count,
             base_port=find_free_base(count),
             local_base_port=None,
             boot=BootTiming.fast(),
-            speedup=SPEEDUP,
+            speedup=speedup,
         )
         fleet = SimFleet(cfg).start()
         base = find_free_base(absent) if absent else 0
