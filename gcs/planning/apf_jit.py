@@ -1,4 +1,5 @@
-"""The APF step of :mod:`gcs.planning.apf` and the planner's window loop, compiled (numba).
+"""The APF step of :mod:`gcs.planning.apf`, the planner's window loop and its flight
+metrics, compiled (numba).
 
 Why. The planner flies every APF window at once, a few hundred steps of arrays of a few
 drones and obstacles: numpy's per-call overhead (≈ 100 calls a step) is most of a plan's
@@ -11,6 +12,12 @@ same result to rounding (``tests/unit/planning/test_apf_jit.py`` holds them to 1
 (the plans are sample for sample the same). Polygons are their edges, signed by an even-odd
 ray cast over all the polygon's rings (what ``shapely.contains_xy`` gives off the boundary; on
 it the distance is 0 either way).
+
+The plan's checks and metrics over every sample of every drone (clearance to circular
+obstacles, the closest pair of drones, curvature and heading change: :func:`circle_clearance`,
+:func:`closest_pair_loop`, :func:`curvature_loop`) are the planner's numpy functions as
+loops, one pass over the samples instead of a dozen (K, N) temporaries; the same results
+(``test_compiled_flight_metrics_are_the_numpy_ones``), ties resolved as numpy's argmin.
 """
 
 from __future__ import annotations
