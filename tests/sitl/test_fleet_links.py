@@ -135,8 +135,15 @@ def test_mavsdk_link_flies_offboard_and_records_tlog(sim_fleet, tmp_path: Path) 
             await link.connect(timeout=15)
             # the streams MAVSDK has no setter for were asked for: pump/tank 10 Hz, wind 1 Hz
             rates = lambda: fleet.call(lambda f: dict(f.vehicles[0].intervals))  # noqa: E731
-            await until(lambda: rates().get(251) == pytest.approx(0.1), 5, "10 Hz pump report")
-            assert rates().get(231) == pytest.approx(1.0), rates()
+            # asked one after the other: wait for both (CI once read the second too early)
+            await until(
+                lambda: (
+                    rates().get(251) == pytest.approx(0.1)
+                    and rates().get(231) == pytest.approx(1.0)
+                ),
+                5,
+                "10 Hz pump report and 1 Hz wind",
+            )
             await fly_to_point_and_land(link, frame, wind)
         finally:
             await link.close()
