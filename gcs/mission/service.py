@@ -1,8 +1,11 @@
 """The mission service: vehicles, running missions, live coverage and the telemetry feed.
 
 What the API calls; it owns everything that lives longer than a request. All of it runs on the
-server's asyncio loop; the database (:class:`gcs.store.Store`, blocking) is called through
-``asyncio.to_thread`` so the 20–50 Hz stream never waits for a disk.
+server's asyncio loop; the database (:class:`gcs.store.Store`, blocking) is called on one
+writer thread (:meth:`MissionService._store`) so the 20–50 Hz stream never waits for a disk,
+and writes land in the order they were issued: with a pool of threads a vehicle's "returning"
+written by the observer could commit after its "landed" written at the mission's end (the
+observer is cancelled, its thread is not) and the store kept the stale phase.
 
 - :class:`VehiclePool`: one link per configured vehicle (``Settings.vehicles``, each on its
   backend), connected in the background with retries, so a vehicle switched on after the
@@ -26,9 +29,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -254,12 +260,22 @@ class MissionService:
         self._tasks: list[asyncio.Task] = []
         self.started = time.monotonic()
         self._msg_rate = (time.monotonic(), 0, 0.0)
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gcs-store")
+
+    async def _store(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """Run a store call on the writer thread: in issue order, off the loop.
+
+        A caller cancelled while waiting leaves its call queued: it still runs, before any
+        call issued after it.
+        """
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(self._writer, functools.partial(call, *args, **kwargs))
 
     # -- life cycle ----------------------------------------------------------------------------
 
     async def start(self) -> list[str]:
         """Connect the vehicles, start the feed; missions in flight at a crash → interrupted."""
-        interrupted = await asyncio.to_thread(self.store.mark_interrupted)
+        interrupted = await self._store(self.store.mark_interrupted)
         for mid in interrupted:
             log.warning("mission %s was in flight when the service stopped: interrupted", mid)
         self.pool.start()
@@ -285,6 +301,7 @@ class MissionService:
             if am.tlog is not None:
                 am.tlog.close()
         await self.pool.close()
+        self._writer.shutdown(wait=True)
 
     async def _broadcast(self) -> None:
         period = 1.0 / self.settings.ws_rate_hz
@@ -317,7 +334,7 @@ class MissionService:
         """Check the vehicles, then fly (a task); raises :class:`ServiceError` naming why not."""
         restored = None
         if start_at is not None:  # a resume: continue the as-applied map where it was left
-            snap = await asyncio.to_thread(self.store.latest_coverage, mission_id)
+            snap = await self._store(self.store.latest_coverage, mission_id)
             if snap is not None and snap.raster is not None:
                 restored = LiveCoverage.restore(snap.raster)
         if mission_id in self.active:
@@ -350,7 +367,7 @@ class MissionService:
             phases=["planned"] * len(vehicle_ids),
         )  # fmt: skip
         self.active[mission_id] = am
-        await asyncio.to_thread(self.store.set_tlog_path, mission_id, str(tlog_path))
+        await self._store(self.store.set_tlog_path, mission_id, str(tlog_path))
         await self._set_state(am, "preflight")
         loop = asyncio.get_running_loop()
         am.task = loop.create_task(self._fly(am))
@@ -359,9 +376,9 @@ class MissionService:
 
     async def _set_state(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         am.state = state
-        await asyncio.to_thread(self.store.set_mission_state, am.id, state)
+        await self._store(self.store.set_mission_state, am.id, state)
         msg = text or f"mission {state}"
-        await asyncio.to_thread(self.store.add_event, am.id, "transition", msg, data=None)
+        await self._store(self.store.add_event, am.id, "transition", msg, data=None)
         self.feed.publish({"type": "event", "mission": am.id, "kind": "transition", "text": msg})
 
     async def _fly(self, am: ActiveMission) -> None:
@@ -400,7 +417,7 @@ class MissionService:
 
     async def _note(self, am: ActiveMission, text: str, kind: str = "info") -> None:
         """A mission event of the service's own (not of a runtime)."""
-        await asyncio.to_thread(self.store.add_event, am.id, kind, text, data=None)
+        await self._store(self.store.add_event, am.id, kind, text, data=None)
         self.feed.publish({"type": "event", "mission": am.id, "kind": kind, "text": text})
 
     def fleet_state(self, am: ActiveMission) -> FleetState:
@@ -532,7 +549,7 @@ class MissionService:
         if am.refly and am.coverage.coverage().missed_pct <= target:
             # the field is done: nothing of the main passes' open breakpoints is left to fly
             done = [{**self.progress_of(am, i), "remaining": False} for i in am.main.active]
-            await asyncio.to_thread(self.store.set_breakpoints, am.id, done)
+            await self._store(self.store.set_breakpoints, am.id, done)
 
     async def _finish(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         if am.observer is not None:
@@ -541,7 +558,7 @@ class MissionService:
                 await am.observer
         await self._sync(am)
         report = self.report(am)
-        await asyncio.to_thread(self.store.set_report, am.id, report)
+        await self._store(self.store.set_report, am.id, report)
         await self._snapshot(am)
         self.pool.attach_tlog(am.vehicle_ids, None)
         if am.tlog is not None:
@@ -549,8 +566,8 @@ class MissionService:
         # Store first (event, then state), then leave ``active``: a reader that sees the
         # final state also sees its event, a closed tlog and ``flying`` false.
         msg = text or f"mission {state}"
-        await asyncio.to_thread(self.store.add_event, am.id, "transition", msg, data=None)
-        await asyncio.to_thread(self.store.set_mission_state, am.id, state)
+        await self._store(self.store.add_event, am.id, "transition", msg, data=None)
+        await self._store(self.store.set_mission_state, am.id, state)
         self.active.pop(am.id, None)
         am.state = state
         self.feed.publish({"type": "event", "mission": am.id, "kind": "transition", "text": msg})
@@ -609,7 +626,7 @@ class MissionService:
             events.append(NewEvent(am.id, kind, text, vehicle=vehicle))
         am.events_seen = len(rt.events)
         if events:
-            await asyncio.to_thread(self.store.add_events, events)
+            await self._store(self.store.add_events, events)
             for e in events:
                 self.feed.publish(
                     {"type": "event", "mission": am.id, "kind": e.kind, "text": e.text,
@@ -619,12 +636,12 @@ class MissionService:
             r = rt.runs[i]
             if am.phases[i] != str(r.phase) or r.lost:
                 am.phases[i] = str(r.phase)
-                await asyncio.to_thread(
+                await self._store(
                     self.store.update_vehicle, am.id, i, phase=str(r.phase), lost=r.lost
                 )
         if rt is am.main:  # a re-fly's progress is not the plan's (a resume flies the plan)
             progress = [self.progress_of(am, i) for i in rt.active]
-            await asyncio.to_thread(self.store.set_breakpoints, am.id, progress)
+            await self._store(self.store.set_breakpoints, am.id, progress)
         if am.state in ("running", "paused"):
             want = "paused" if rt.paused else "running"
             if want != am.state:
@@ -648,7 +665,7 @@ class MissionService:
     async def _snapshot(self, am: ActiveMission) -> None:
         figs = self.coverage_figures(am)
         raster = am.coverage.snapshot()
-        await asyncio.to_thread(self.store.add_coverage_snapshot, am.id, figs, raster, keep_last=3)
+        await self._store(self.store.add_coverage_snapshot, am.id, figs, raster, keep_last=3)
 
     def coverage_figures(self, am: ActiveMission) -> dict[str, Any]:
         return am.coverage.figures().to_dict()
@@ -708,7 +725,7 @@ class MissionService:
                     raise ServiceError(409, str(e)) from None
         else:
             raise ServiceError(422, f"unknown command {what!r}")
-        await asyncio.to_thread(
+        await self._store(
             self.store.add_event, mission_id, "operator", f"operator: {what}", vehicle=vehicle
         )
         await self._sync(am)
