@@ -28,7 +28,10 @@ inside the obstacle's zone ``d < ρ0``::
 ``σ_ij ∈ {−1, +1}`` is the circulation side, chosen once when drone ``i`` enters obstacle
 ``j``'s zone from ``sign(ẑ·[(p − o) × (g − p)])`` (go round on the side the goal is on) and
 kept until it leaves the zone by a hysteresis margin: recomputing it every step flips it on the
-obstacle–goal line, exactly the trap it exists to escape. The goal used for the side is where
+obstacle–goal line, exactly the trap it exists to escape. A polygon is one force term per wall
+but one obstacle for the side: a wall coming into reach while another of the same building
+is engaged takes its side (walls choosing apart gave opposite tangents at a corner and the
+drone hovered there). The goal used for the side is where
 the moving goal will be ``LOOK_AHEAD`` s later (a drone sitting on its slot has ``g − p = 0``).
 Where a follower's sign is ambiguous (goal within ±``ambiguity`` rad of straight behind the
 obstacle) it takes the leader's side for that obstacle, or the side the leader's geometry gives
@@ -153,6 +156,12 @@ class Obstacles:
         )
 
     @property
+    def term_obstacle(self) -> np.ndarray:
+        """Per force term (M,): the obstacle it belongs to (a polygon's edges share one)."""
+        nc = len(self.radii)
+        return np.concatenate([np.arange(nc), nc + self._owner]).astype(int)
+
+    @property
     def count(self) -> int:
         """Number of force terms: circles plus polygon edges."""
         return len(self.radii) + len(self._owner)
@@ -237,8 +246,14 @@ def choose_sides(
     goal: np.ndarray,
     goal_velocity: np.ndarray,
     cfg: ApfConfig,
+    term_obstacle: np.ndarray | None = None,
 ) -> None:
-    """Assign circulation sides on zone entry; release them past the hysteresis margin."""
+    """Assign circulation sides on zone entry; release them past the hysteresis margin.
+
+    ``term_obstacle`` (M,) names the obstacle of each term: a drone entering the zone of
+    one wall of a building it already circles (another wall engaged) keeps that side, and a
+    follower's "leader's side" is the leader's for the building, whichever wall.
+    """
     state.side[d > HYSTERESIS * cfg.rho0] = 0
     entering = (d < cfg.rho0) & (state.side == 0)
     if not entering.any():
@@ -251,11 +266,21 @@ def choose_sides(
     norm = np.linalg.norm(rel, axis=-1) * np.linalg.norm(to_goal, axis=-1)
     ambiguous = np.abs(cross) <= np.sin(cfg.ambiguity) * np.maximum(norm, 1e-9)
     own = np.where(cross >= 0, 1, -1).astype(np.int8)
+    group = np.arange(d.shape[-1]) if term_obstacle is None else term_obstacle
+
+    def engaged(b: int, i: int, j: int) -> int:
+        """Drone i's side for term j's obstacle through any of its terms (0: none)."""
+        sides = state.side[b, i, group == group[j]]
+        hit = sides[sides != 0]
+        return int(hit[0]) if len(hit) else 0
+
     for b, i, j in zip(*np.nonzero(entering), strict=True):  # row-major: each leader first
-        if i == 0 or not ambiguous[b, i, j]:
+        if (kept := engaged(b, i, j)) != 0:
+            state.side[b, i, j] = kept  # another wall of the same building: same way round
+        elif i == 0 or not ambiguous[b, i, j]:
             state.side[b, i, j] = own[b, i, j]  # exactly head-on: +1 (counter-clockwise)
-        elif state.side[b, 0, j] != 0:
-            state.side[b, i, j] = state.side[b, 0, j]
+        elif (lead := engaged(b, 0, j)) != 0:
+            state.side[b, i, j] = lead
         else:
             state.side[b, i, j] = own[b, 0, j]  # the side the leader's geometry gives
 
@@ -300,7 +325,7 @@ def step(
             f_po = mag[..., None] * nrm
             f_push = f_push + f_po.sum(axis=2)
             if cfg.use_loop and cfg.mu > 0:
-                choose_sides(state, d, centre, goal, goal_velocity, cfg)
+                choose_sides(state, d, centre, goal, goal_velocity, cfg, obstacles.term_obstacle)
                 f_pt_norm = np.sqrt((f_pt * f_pt).sum(axis=-1))[..., None]  # (B, N, 1)
                 f_p = f_pt[:, :, None, :] + f_po
                 proj = np.abs((f_p * f_pt[:, :, None, :]).sum(axis=-1)) / np.maximum(

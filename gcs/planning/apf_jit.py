@@ -204,6 +204,7 @@ def step_compiled(
     nb, n = p.shape[0], p.shape[1]
     d, nrm, cen = _distances(p, centers, radii, edges, owner, centroids, poly_clearance)
     m = d.shape[2]
+    nc = radii.shape[0]
     e = goal - p
     e_norm = np.zeros((nb, n))
     f_pt = np.zeros((nb, n, 2))
@@ -238,10 +239,14 @@ def step_compiled(
                             if not (d[b, i, j] < rho0 and side[b, i, j] == 0):
                                 continue
                             own_i, amb_i = _own_side(p, goal, gvel, cen, b, i, j, sin_amb)
-                            if i == 0 or not amb_i:
+                            kept = _engaged(side, b, i, j, nc, owner)
+                            lead = _engaged(side, b, 0, j, nc, owner)
+                            if kept != 0:
+                                side[b, i, j] = kept
+                            elif i == 0 or not amb_i:
                                 side[b, i, j] = own_i
-                            elif side[b, 0, j] != 0:
-                                side[b, i, j] = side[b, 0, j]
+                            elif lead != 0:
+                                side[b, i, j] = lead
                             else:
                                 own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
                                 side[b, i, j] = own0
@@ -414,6 +419,19 @@ def step_compiled(
                 p_new[b, i, c] = p[b, i, c] + 0.5 * (v_old[b, i, c] + v_new[b, i, c]) * dt
                 acc[b, i, c] = (v_new[b, i, c] - v_old[b, i, c]) / dt
     return p_new, v_new, acc
+
+
+@njit(cache=True)
+def _engaged(side, b, i, j, nc, owner):
+    """Drone i's side for term j's obstacle through any of its terms (0: none): the walls
+    of one building share a side (see :func:`gcs.planning.apf.choose_sides`)."""
+    if j < nc:
+        return side[b, i, j]
+    k = owner[j - nc]
+    for e in range(owner.shape[0]):
+        if owner[e] == k and side[b, i, nc + e] != 0:
+            return side[b, i, nc + e]
+    return 0
 
 
 @njit(cache=True)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from shapely.geometry import box
 
 from gcs.planning.apf import (
     HYSTERESIS,
@@ -186,6 +187,35 @@ def test_choose_sides_releases_beyond_the_margin_and_chooses_afresh_on_re_entry(
     # ...and on re-entry the side is chosen from the geometry now, not remembered.
     choose_sides(state, np.array([[[cfg.rho0 * 0.5]]]), centre, goal, zero_v, cfg)
     assert state.side[0, 0, 0] == -1
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_the_walls_of_one_building_share_the_side(jit: bool) -> None:
+    """A drone circling a barn by its west wall keeps that side as the south wall's zone is
+    entered: each wall choosing afresh, as it comes into reach, gave opposite tangents at
+    the corner and the drone hovered there (a planner "stuck" on a random field)."""
+    from gcs.planning import apf
+
+    barn = box(0.0, 25.74, 14.66, 35.74)  # edges: 0 east, 1 north, 2 west, 3 south
+    obs = Obstacles(centers=np.zeros((0, 2)), radii=np.zeros(0), polygons=(barn,),
+                    poly_clearance=1.2)  # fmt: skip
+    assert obs.term_obstacle.tolist() == [0, 0, 0, 0]
+    cfg = ApfConfig()
+    goal = np.array([[26.6, 39.1]])  # north-east, beyond the barn
+    for west in (-1, 1):
+        state = new_state(np.array([[-2.5, 27.0]]), np.zeros((1, 2)), obs.count)
+        state.side[0, 0, 2] = west  # engaged by the west wall; the south wall just in reach
+        apf.USE_JIT = jit
+        try:
+            step(state, goal, np.zeros((1, 2)), obs, cfg, 0.1)
+        finally:
+            apf.USE_JIT = True
+        assert state.side[0, 0].tolist() == [0, 0, west, west]
+    # on entering both at once, both walls take the side the geometry gives
+    state = new_state(np.array([[-2.5, 27.0]]), np.zeros((1, 2)), obs.count)
+    choose_sides(state, *obs.distances(state.p)[::2], goal[None], np.zeros((1, 1, 2)), cfg,
+                 obs.term_obstacle)  # fmt: skip
+    assert state.side[0, 0, 2] == state.side[0, 0, 3] != 0
 
 
 # --- Loop-force side: followers take the leader's side -----------------------------------------
