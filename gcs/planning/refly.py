@@ -349,6 +349,8 @@ class Transits:
                 centres, radii, polygons, clearance, 0.5, bounds
             )
         pts = astar(self._grid, a, b)
+        if len(pts) < 2:  # both ends in one cell of the grid, the segment still not clear
+            raise NoPathError("the ends are closer than the A* grid resolves")
         pts[0], pts[-1] = a, b
         if not (self.clear(pts[0], pts[1]) and self.clear(pts[-2], pts[-1])):
             raise NoPathError("the A* path's end pieces are not clear")

@@ -11,6 +11,7 @@ from shapely.geometry import Point, box
 
 from gcs.coverage.raster import CoverageGrid
 from gcs.planning import refly
+from gcs.planning.astar import NoPathError
 from gcs.planning.planner import _place
 
 
@@ -74,6 +75,19 @@ def test_transits_go_round_an_obstacle_with_clearance() -> None:
     assert len(path) >= 3 and line.length < 26.0
     straight = tr.path(np.array([0.0, 0.0]), np.array([20.0, 0.0]))
     assert len(straight) == 2
+
+
+def test_a_transit_that_a_star_resolves_to_one_cell_is_no_path() -> None:
+    """A drone already at its leg's start, but inside the transits' margin round a tree:
+    A* gives one vertex; that is "no transit" (the leg is left), not an index error (seen
+    on the many-obstacles field on the numpy path)."""
+    tree = Point(10.0, 5.0).buffer(2.0)
+    circles = (np.array([[10.0, 5.0]]), np.array([2.0]))
+    tr = refly.Transits(tree, 1.5, (-5, -5, 25, 15), circles, [])
+    here = np.array([10.0, 8.4])  # 3.4 m from the centre: inside 2 + 1.5
+    assert not tr.clear(here, here)
+    with pytest.raises(NoPathError, match="closer than the A\\* grid"):
+        tr.path(here, here.copy())
 
 
 def test_placement_delays_a_drone_that_would_cross_another() -> None:
