@@ -54,6 +54,7 @@ from gcs.planning.plan import (
 )
 
 ROUTE_DS = 0.25  # m between route samples
+ON_EDGE = 1e-4  # m: a drone centre this close to the sprayable region counts as in it
 APF_STEP = 0.1  # s: the APF's integration step (windows are resampled onto the plan's dt)
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
@@ -723,7 +724,15 @@ def spray_flags(
     if ok.any():  # the region test only where the lane rule lets the pump on
         cand = np.nonzero(ok)
         pts = pos[cand]
-        ok[cand] = shapely.contains_xy(sprayable, pts[:, 0], pts[:, 1])
+        inside = shapely.contains_xy(sprayable, pts[:, 0], pts[:, 1])
+        # A drone line along the field's edge is in the field: on the boundary to within
+        # ON_EDGE (float noise of a rotated field; the plan's 0.1 mm rounding) counts, as
+        # the line a hair inside does; testing the interior alone switched such a line off
+        # and left the strip between it and its neighbour unsprayed.
+        if not inside.all():
+            out = np.nonzero(~inside)[0]
+            inside[out] = shapely.distance(sprayable, shapely.points(pts[out])) <= ON_EDGE
+        ok[cand] = inside
     return ok
 
 

@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+import shapely.ops
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely import affinity
@@ -95,13 +96,34 @@ def test_refly_closes_the_obstacle_shadows_safely(paper) -> None:
 
 
 def coverage_of_lanes(field: Field, plan: Plan) -> float:
-    """Share of the sprayable area away from obstacles inside some pump-on swath.
+    """Share of what the lanes are to spray, away from obstacles, inside some pump-on swath.
 
-    "Away" is 20 m beyond the grown surface: the detour and the rejoin of drones round an
-    obstacle leave gaps there today (to be re-flown, see the coverage layer); everywhere
-    else every lane must be sprayed.
+    What a lane is to spray: the swath along each of its drone lines wherever that line is
+    in the sprayable region (the pump's rule: the drone's centre in the field, off over
+    obstacles and holes), less one sample step at each end of each piece (the pump switches
+    on the sample grid, so a swath ends within ``speed·dt`` of the boundary it crosses). The
+    corner a flat swath cannot reach where a lane meets an oblique edge is not the lane's.
+    "Away" is 20 m beyond the grown surface of every obstacle: the detour and the rejoin of
+    drones round an obstacle leave gaps there (re-flown by ``refly_gaps`` and the coverage
+    layer); everywhere else every lane must be sprayed. 1.0 when nothing is left to check.
     """
-    r = plan.params.spray_radius
+    params = plan.params
+    r = params.spray_radius
+    step = params.speed * params.dt
+    region = sprayable_region(field, params.spray_off_buffer, r, params.wind_from_deg)
+    offsets = [d.offset[1] for d in plan.drones]
+    reach = []
+    for lane in plan.lanes:
+        a, b = np.array(lane.start), np.array(lane.end)
+        u = (b - a) / np.linalg.norm(b - a)
+        n = np.array([-u[1], u[0]])
+        for o in offsets:
+            far = 1e4 * u  # the whole line: its lane's turns may lie outside the field
+            cut = shapely.LineString([a + o * n - far, b + o * n + far]).intersection(region)
+            for g in getattr(cut, "geoms", [cut]):
+                if isinstance(g, shapely.LineString) and g.length > 2 * step:
+                    inner = shapely.ops.substring(g, step, g.length - step)
+                    reach.append(inner.buffer(r, cap_style="flat"))
     capsules = []
     for t in plan.trajectories():
         xy = t.position[:, :2]
@@ -111,12 +133,11 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
             if b - a >= 2:
                 capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
     sprayed = shapely.union_all(capsules)
-    apf = effective_apf(plan.params)
+    apf = effective_apf(params)
     near = shapely.union_all([o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles])
-    target = field.sprayable().difference(near) if field.obstacles else field.sprayable()
-    # The pump keeps the whole swath out of holes: a ring of r + buffer round each stays dry.
-    keep_out = plan.params.spray_radius + plan.params.spray_off_buffer
-    target = target.difference(shapely.union_all([h.buffer(keep_out + 0.1) for h in field.holes]))
+    target = shapely.union_all(reach).intersection(field.sprayable()).difference(near)
+    if target.area < 1.0:
+        return 1.0
     return float(target.intersection(sprayed).area / target.area)
 
 
@@ -171,6 +192,25 @@ def test_spray_is_off_on_turns_and_over_holes() -> None:
             assert shapely.distance(hole, shapely.points(on)).min() >= r - 1e-6
         assert shapely.contains_xy(field.boundary.buffer(1e-6), on[:, 0], on[:, 1]).all()
     assert coverage_of_lanes(field, plan) > 0.97
+
+
+def test_a_drone_line_along_the_fields_edge_sprays() -> None:
+    """An L whose arm is 5½ swaths wide: band 0's outer line runs exactly along the arm's
+    edge, and the next band does not spray that strip (it is band 0's). Found by the random
+    fields: the interior-only region test kept that pump off and a 1.5 m strip went dry."""
+    field = Field(
+        boundary=box(0, 0, 97, 30).difference(box(48.5, 16.5, 98, 31)), origin=(8.5, 47.4)
+    )
+    plan = plan_field(field, PlanParams(drones=6))
+    check_invariants(field, plan)
+    shares = []
+    for t in plan.trajectories():
+        xy = t.position[:, :2]
+        along = (np.abs(xy[:, 1] - 16.5) < 0.01) & (xy[:, 0] > 52) & (xy[:, 0] < 94)
+        if along.sum() > 20:
+            shares.append(float(t.spray[along].mean()))
+    assert sorted(shares) == [0.0, 1.0]  # band 1's line there is not fresh; band 0's sprays
+    assert coverage_of_lanes(field, plan) > 0.999
 
 
 @pytest.mark.parametrize("drones", [1, 2, 3])
