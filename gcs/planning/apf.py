@@ -52,11 +52,13 @@ rather than orbiting it. Three safety layers of ours keep the output flyable: th
 any obstacle is limited to the discrete braking envelope of ``d − d_stop``
 (``u = −a·dt + √((a·dt)² + 2a·gap)``, so a drone at the envelope is still inside it after the
 step), the closing speed of every pair of drones likewise, and the velocity changes by at most
-``a_max·dt`` per step with the envelopes served first from that budget. The paper's heading
-``ψ = atan2(F_y, F_x)`` is not used for the yaw setpoint: the planner yaws the formation along
-its route (a sprayer's nozzles do not care, and a yaw that followed each detour would spin the
-drone whenever it slows through zero); ``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the
-horizontal plane.
+``a_max·dt`` per step with the envelopes served first from that budget; within it, a change
+that brakes the drone's speed across its goal's direction of travel is served before the
+change along it (a drone rejoining its line while its slot speeds up otherwise overshot it).
+The paper's heading ``ψ = atan2(F_y, F_x)`` is not used for the yaw setpoint: the planner
+yaws the formation along its route (a sprayer's nozzles do not care, and a yaw that followed
+each detour would spin the drone whenever it slows through zero);
+``θ_p = atan2(F_z, √(F_x²+F_y²)) = 0`` in the horizontal plane.
 
 Speed. :func:`step` runs compiled (:mod:`gcs.planning.apf_jit`, numba: the same step as
 loops, held to this numpy version by tests); ``USE_JIT = False`` runs this one.
@@ -74,6 +76,8 @@ D_MIN = 0.02  # m: floor of the surface distance inside the force law
 D_STOP = 0.05  # m: the braking envelope stops this far outside the grown surface
 HYSTERESIS = 1.25  # the loop side is released beyond HYSTERESIS × ρ0
 LOOK_AHEAD = 2.0  # s: the side is chosen toward where the moving goal will be
+MOVING = 0.1  # m/s: a goal slower than this is hovering: no lane direction to brake across
+BRAKE_ACROSS = 0.3  # m/s: braking across the lane above this speed comes first in a_max
 
 
 @dataclass(frozen=True)
@@ -379,9 +383,8 @@ def step(
     v_cmd = constrain(v_cmd)
     v_old = state.v
     dv = v_cmd - v_old
-    dv_norm = np.sqrt((dv * dv).sum(axis=-1))[..., None]
     lim = cfg.a_max * dt
-    dv = dv * np.minimum(1.0, lim / np.maximum(dv_norm, 1e-12))
+    dv = _budget(dv, v_old, goal_velocity, lim)
     # The envelopes come first within the a_max budget: their correction is kept whole and
     # the rest of the change shrunk to fit (|α·dv + c| = a_max·dt). Only if braking alone
     # needs more than a_max does it exceed it.
@@ -405,6 +408,34 @@ def step(
     state.p = p + 0.5 * (v_old + v_new) * dt
     state.v = v_new
     return (v_new - v_old) / dt
+
+
+def _budget(dv: np.ndarray, v_old: np.ndarray, goal_velocity: np.ndarray, lim: float) -> np.ndarray:
+    """The change of velocity within ``lim`` = a_max·dt; braking across the lane first.
+
+    A drone rejoining its line after a detour also speeds up to catch its slot. Shrinking
+    both changes alike starved the braking across the lane, and the drone overshot its line
+    by up to a metre, pushing its neighbour off theirs. So while the change brakes the
+    drone's speed across its goal's direction of travel (faster than ``BRAKE_ACROSS``), that
+    part is served first and the change along the lane gets what is left; otherwise (and
+    for a hovering goal) the whole change is shrunk alike.
+    """
+    gv_norm = np.sqrt((goal_velocity * goal_velocity).sum(axis=-1))[..., None]
+    u = np.where(gv_norm > MOVING, goal_velocity / np.maximum(gv_norm, 1e-12), 0.0)
+    along = (dv * u).sum(axis=-1, keepdims=True) * u
+    across = dv - along
+    v_across = v_old - (v_old * u).sum(axis=-1, keepdims=True) * u
+    braking = ((across * v_across).sum(axis=-1) < 0) & (
+        (v_across * v_across).sum(axis=-1) > BRAKE_ACROSS**2
+    )
+    a_n = np.sqrt((across * across).sum(axis=-1))[..., None]
+    across = across * np.minimum(1.0, lim / np.maximum(a_n, 1e-12))
+    rest = np.sqrt(np.maximum(lim * lim - (across * across).sum(axis=-1), 0.0))[..., None]
+    l_n = np.sqrt((along * along).sum(axis=-1))[..., None]
+    first = across + along * np.minimum(1.0, rest / np.maximum(l_n, 1e-12))
+    d_n = np.sqrt((dv * dv).sum(axis=-1))[..., None]
+    alike = dv * np.minimum(1.0, lim / np.maximum(d_n, 1e-12))
+    return np.where(braking[..., None], first, alike)
 
 
 USE_JIT = True  # the compiled step (gcs.planning.apf_jit) where it applies; tests turn it off

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.planning.apf import D_MIN, D_STOP, HYSTERESIS, LOOK_AHEAD
+from gcs.planning.apf import BRAKE_ACROSS, D_MIN, D_STOP, HYSTERESIS, LOOK_AHEAD, MOVING
 
 
 @njit(cache=True)
@@ -369,9 +369,9 @@ def step_compiled(
         for i in range(n):
             dx = v_cmd[b, i, 0] - v_old[b, i, 0]
             dy = v_cmd[b, i, 1] - v_old[b, i, 1]
-            k = min(1.0, lim / max(math.sqrt(dx * dx + dy * dy), 1e-12))
-            dv[b, i, 0] = dx * k
-            dv[b, i, 1] = dy * k
+            dv[b, i, 0], dv[b, i, 1] = _budget(
+                dx, dy, v_old[b, i, 0], v_old[b, i, 1], gvel[b, i, 0], gvel[b, i, 1], lim
+            )
     alpha = np.ones((nb, n))
     trial = np.zeros((nb, n, 2))
     for _ in range(3):
@@ -419,6 +419,27 @@ def step_compiled(
                 p_new[b, i, c] = p[b, i, c] + 0.5 * (v_old[b, i, c] + v_new[b, i, c]) * dt
                 acc[b, i, c] = (v_new[b, i, c] - v_old[b, i, c]) / dt
     return p_new, v_new, acc
+
+
+@njit(cache=True)
+def _budget(dx, dy, vx, vy, gx, gy, lim):
+    """:func:`gcs.planning.apf._budget` for one drone: braking across the lane first."""
+    gn = math.sqrt(gx * gx + gy * gy)
+    ux, uy = (gx / gn, gy / gn) if gn > MOVING else (0.0, 0.0)
+    la = dx * ux + dy * uy
+    alx, aly = la * ux, la * uy
+    acx, acy = dx - alx, dy - aly
+    lv = vx * ux + vy * uy
+    vax, vay = vx - lv * ux, vy - lv * uy
+    braking = (acx * vax + acy * vay) < 0 and (vax * vax + vay * vay) > BRAKE_ACROSS**2
+    if not braking:
+        k = min(1.0, lim / max(math.sqrt(dx * dx + dy * dy), 1e-12))
+        return dx * k, dy * k
+    k = min(1.0, lim / max(math.sqrt(acx * acx + acy * acy), 1e-12))
+    acx, acy = acx * k, acy * k
+    rest = math.sqrt(max(lim * lim - (acx * acx + acy * acy), 0.0))
+    k = min(1.0, rest / max(math.sqrt(alx * alx + aly * aly), 1e-12))
+    return acx + alx * k, acy + aly * k
 
 
 @njit(cache=True)

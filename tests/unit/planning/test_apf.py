@@ -218,6 +218,31 @@ def test_the_walls_of_one_building_share_the_side(jit: bool) -> None:
     assert state.side[0, 0, 2] == state.side[0, 0, 3] != 0
 
 
+@pytest.mark.parametrize("jit", [False, True])
+def test_a_drone_rejoining_its_line_while_its_slot_speeds_up_does_not_overshoot(jit: bool) -> None:
+    """Back from a detour: 2.4 m right of its line, closing at 2.6 m/s, 1.4 m behind its slot,
+    which speeds up from 2.5 to 5 m/s. Braking across the lane comes first in the a_max
+    budget; with both changes shrunk alike the drone crossed its line by 1.07 m."""
+    from gcs.planning import apf
+
+    obs = Obstacles(centers=np.zeros((0, 2)), radii=np.zeros(0))
+    state = new_state(np.array([[-1.4, -2.4]]), np.array([[2.5, 2.6]]), 0)
+    x, v, dt, ys = 0.0, 2.5, 0.1, []
+    apf.USE_JIT = jit
+    try:
+        for _ in range(150):
+            v = min(5.0, v + 1.5 * dt)
+            x += v * dt
+            acc = step(state, np.array([[x, 0.0]]), np.array([[v, 0.0]]), obs, ApfConfig(), dt)
+            assert np.linalg.norm(acc) <= ApfConfig().a_max + 1e-9
+            ys.append(state.p[0, 0, 1])
+    finally:
+        apf.USE_JIT = True
+    assert max(ys) < 0.05  # never across its line (into its neighbour's strip)
+    # back on its line, and on its slot to one step (the goal's feed-forward leads by v·dt)
+    assert abs(ys[-1]) < 0.01 and abs(state.p[0, 0, 0] - x) <= v * dt + 0.01
+
+
 # --- Loop-force side: followers take the leader's side -----------------------------------------
 
 
