@@ -48,6 +48,8 @@ from scipy import ndimage
 from gcs.coverage.raster import CoverageGrid, runs, stamp_pass
 from gcs.planning.astar import NoPathError, OccupancyGrid, astar
 
+TRANSIT_GRIDS = (0.5, 0.25)  # m: A* cell sizes tried in turn for a transit
+
 
 @dataclass(frozen=True)
 class Leg:
@@ -331,7 +333,7 @@ class Transits:
     ) -> None:
         self.grown = obstacles.buffer(clearance) if not obstacles.is_empty else obstacles
         shapely.prepare(self.grown)
-        self._grid: OccupancyGrid | None = None
+        self._grids: dict[float, OccupancyGrid] = {}
         self._args = (circles, polygons, clearance, bounds)
 
     def clear(self, a: np.ndarray, b: np.ndarray) -> bool:
@@ -340,20 +342,32 @@ class Transits:
         return not self.grown.intersects(shapely.LineString([a, b]))
 
     def path(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """(K, 2) polyline from a to b; raises NoPathError if there is none."""
+        """(K, 2) polyline from a to b; raises NoPathError if there is none.
+
+        A* runs on a 0.5 m grid, then on a 0.25 m one where the coarse grid cannot resolve
+        the way (both ends in one cell, or its end pieces cut a grown obstacle): between
+        two obstacles close together every coarse cell may count as occupied.
+        """
         if self.clear(a, b):
             return np.array([a, b], float)
-        if self._grid is None:
-            (centres, radii), polygons, clearance, bounds = self._args
-            self._grid = OccupancyGrid.from_obstacles(
-                centres, radii, polygons, clearance, 0.5, bounds
-            )
-        pts = astar(self._grid, a, b)
-        if len(pts) < 2:  # both ends in one cell of the grid, the segment still not clear
-            raise NoPathError("the ends are closer than the A* grid resolves")
-        pts[0], pts[-1] = a, b
-        if not (self.clear(pts[0], pts[1]) and self.clear(pts[-2], pts[-1])):
-            raise NoPathError("the A* path's end pieces are not clear")
+        why = ""
+        for resolution in TRANSIT_GRIDS:
+            if resolution not in self._grids:
+                (centres, radii), polygons, clearance, bounds = self._args
+                self._grids[resolution] = OccupancyGrid.from_obstacles(
+                    centres, radii, polygons, clearance, resolution, bounds
+                )
+            pts = astar(self._grids[resolution], a, b)
+            if len(pts) < 2:  # both ends in one cell, the segment still not clear
+                why = "the ends are closer than the A* grid resolves"
+                continue
+            pts[0], pts[-1] = a, b
+            if not (self.clear(pts[0], pts[1]) and self.clear(pts[-2], pts[-1])):
+                why = "the A* path's end pieces are not clear"
+                continue
+            break
+        else:
+            raise NoPathError(why)
         # string pulling: from each kept point, jump to the farthest point still in view
         out, i = [pts[0]], 0
         while i < len(pts) - 1:

@@ -284,6 +284,18 @@ def test_an_obstacle_dead_on_the_leaders_lane_needs_the_loop_force() -> None:
         plan_field(field, stuck)
 
 
+def test_refly_legs_reach_between_the_close_obstacles() -> None:
+    """On the many-obstacles field a re-fly transit starts between two obstacles close
+    together, where every 0.5 m A* cell counts as occupied: the finer grid finds the way
+    (without it every re-fly attempt was dropped and the plan had no legs at all)."""
+    field = load_field_spec(EXAMPLES / "many_obstacles.json")
+    base = predict_coverage(field, plan_field(field, PlanParams()))
+    plan = predict_coverage(field, plan_field(field, PlanParams(refly_gaps=True)))
+    check_invariants(field, plan)
+    assert plan.metrics.spray_phase_time_s > base.metrics.spray_phase_time_s + 100
+    assert plan.metrics.predicted_missed_pct < 0.5 * base.metrics.predicted_missed_pct
+
+
 @pytest.mark.parametrize("drones", [1, 3, 8])
 def test_many_obstacles_example_plans_for_any_formation(drones: int) -> None:
     field = load_field_spec(EXAMPLES / "many_obstacles.json")
