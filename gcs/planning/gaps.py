@@ -18,7 +18,7 @@ Legs. Exactly the planner's re-fly (``planner.refly_legs``): missed regions of a
 ``min_area_m2`` (and ``refly.gap_legs``' mean-width rule) cut into the main passes' lane
 strips, plus contour legs round obstacles where the disc adds mostly unsprayed ground; pumps
 on where ``RUNTIME_GAIN`` (a quarter) of the disc's sprayable part is unsprayed
-(``planner.refly_flags``), half the plan's ``REFLY_GAIN``: a plan weighs missed and
+(``planner.refly_flags``), well below the plan's ``REFLY_GAIN``: a plan weighs missed and
 over-sprayed ground the same, but a re-fly runs because the operator set a missed target, and
 a gap at a lane's end or beside a detour is mostly ringed by sprayed ground. The service
 halves it each round (``gain``): what one round judged not worth a disc, the next sprays.

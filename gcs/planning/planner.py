@@ -62,7 +62,11 @@ RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the 
 COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
 REFLY_RESOLUTION = 0.25  # m: the grid the re-fly legs are planned on
 REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the APF's clearance
-REFLY_GAIN = 0.5  # the pump is on along a re-fly leg where this share of the disc is unsprayed
+# The pump is on along a re-fly leg where this share of the disc is unsprayed. A leg's swath
+# over a gap narrower than itself sprays the rest twice; missed and over-sprayed area weigh
+# the same. Measured over 0.5-0.9 on the four example fields (paper, e2e, many-obstacles, L):
+# 0.7 lowered missed + over-sprayed on each (paper 2.31 -> 2.15 %, e2e 2.55 -> 2.30 %).
+REFLY_GAIN = 0.7
 REFLY_CONTOUR_OFFSET = 0.05  # m: contour legs run this far outside the straight legs' keep-off
 REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for another to pass
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
