@@ -2,7 +2,7 @@
 
 What the API calls; it owns everything that lives longer than a request. All of it runs on the
 server's asyncio loop; the database (:class:`gcs.store.Store`, blocking) is called on one
-writer thread (:meth:`MissionService._store`) so the 20–50 Hz stream never waits for a disk,
+writer thread (:meth:`MissionService._db`) so the 20–50 Hz stream never waits for a disk,
 and writes land in the order they were issued: with a pool of threads a vehicle's "returning"
 written by the observer could commit after its "landed" written at the mission's end (the
 observer is cancelled, its thread is not) and the store kept the stale phase.
@@ -262,20 +262,22 @@ class MissionService:
         self._msg_rate = (time.monotonic(), 0, 0.0)
         self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gcs-store")
 
-    async def _store(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    async def _db(self, call: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """Run a store call on the writer thread: in issue order, off the loop.
 
-        A caller cancelled while waiting leaves its call queued: it still runs, before any
-        call issued after it.
+        Shielded: a caller cancelled while its call is queued or running (the observer at a
+        mission's end) leaves the call to run, before any call issued after it; unshielded,
+        a queued call was dropped, and with it a phase the caller had already noted down.
         """
         loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(self._writer, functools.partial(call, *args, **kwargs))
+        job = loop.run_in_executor(self._writer, functools.partial(call, *args, **kwargs))
+        return await asyncio.shield(job)
 
     # -- life cycle ----------------------------------------------------------------------------
 
     async def start(self) -> list[str]:
         """Connect the vehicles, start the feed; missions in flight at a crash → interrupted."""
-        interrupted = await self._store(self.store.mark_interrupted)
+        interrupted = await self._db(self.store.mark_interrupted)
         for mid in interrupted:
             log.warning("mission %s was in flight when the service stopped: interrupted", mid)
         self.pool.start()
@@ -301,7 +303,7 @@ class MissionService:
             if am.tlog is not None:
                 am.tlog.close()
         await self.pool.close()
-        self._writer.shutdown(wait=True)
+        await asyncio.to_thread(self._writer.shutdown, True)  # the queued writes land first
 
     async def _broadcast(self) -> None:
         period = 1.0 / self.settings.ws_rate_hz
@@ -334,7 +336,7 @@ class MissionService:
         """Check the vehicles, then fly (a task); raises :class:`ServiceError` naming why not."""
         restored = None
         if start_at is not None:  # a resume: continue the as-applied map where it was left
-            snap = await self._store(self.store.latest_coverage, mission_id)
+            snap = await self._db(self.store.latest_coverage, mission_id)
             if snap is not None and snap.raster is not None:
                 restored = LiveCoverage.restore(snap.raster)
         if mission_id in self.active:
@@ -367,7 +369,7 @@ class MissionService:
             phases=["planned"] * len(vehicle_ids),
         )  # fmt: skip
         self.active[mission_id] = am
-        await self._store(self.store.set_tlog_path, mission_id, str(tlog_path))
+        await self._db(self.store.set_tlog_path, mission_id, str(tlog_path))
         await self._set_state(am, "preflight")
         loop = asyncio.get_running_loop()
         am.task = loop.create_task(self._fly(am))
@@ -376,9 +378,9 @@ class MissionService:
 
     async def _set_state(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         am.state = state
-        await self._store(self.store.set_mission_state, am.id, state)
+        await self._db(self.store.set_mission_state, am.id, state)
         msg = text or f"mission {state}"
-        await self._store(self.store.add_event, am.id, "transition", msg, data=None)
+        await self._db(self.store.add_event, am.id, "transition", msg, data=None)
         self.feed.publish({"type": "event", "mission": am.id, "kind": "transition", "text": msg})
 
     async def _fly(self, am: ActiveMission) -> None:
@@ -417,7 +419,7 @@ class MissionService:
 
     async def _note(self, am: ActiveMission, text: str, kind: str = "info") -> None:
         """A mission event of the service's own (not of a runtime)."""
-        await self._store(self.store.add_event, am.id, kind, text, data=None)
+        await self._db(self.store.add_event, am.id, kind, text, data=None)
         self.feed.publish({"type": "event", "mission": am.id, "kind": kind, "text": text})
 
     def fleet_state(self, am: ActiveMission) -> FleetState:
@@ -549,7 +551,7 @@ class MissionService:
         if am.refly and am.coverage.coverage().missed_pct <= target:
             # the field is done: nothing of the main passes' open breakpoints is left to fly
             done = [{**self.progress_of(am, i), "remaining": False} for i in am.main.active]
-            await self._store(self.store.set_breakpoints, am.id, done)
+            await self._db(self.store.set_breakpoints, am.id, done)
 
     async def _finish(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         if am.observer is not None:
@@ -558,7 +560,7 @@ class MissionService:
                 await am.observer
         await self._sync(am)
         report = self.report(am)
-        await self._store(self.store.set_report, am.id, report)
+        await self._db(self.store.set_report, am.id, report)
         await self._snapshot(am)
         self.pool.attach_tlog(am.vehicle_ids, None)
         if am.tlog is not None:
@@ -566,8 +568,8 @@ class MissionService:
         # Store first (event, then state), then leave ``active``: a reader that sees the
         # final state also sees its event, a closed tlog and ``flying`` false.
         msg = text or f"mission {state}"
-        await self._store(self.store.add_event, am.id, "transition", msg, data=None)
-        await self._store(self.store.set_mission_state, am.id, state)
+        await self._db(self.store.add_event, am.id, "transition", msg, data=None)
+        await self._db(self.store.set_mission_state, am.id, state)
         self.active.pop(am.id, None)
         am.state = state
         self.feed.publish({"type": "event", "mission": am.id, "kind": "transition", "text": msg})
@@ -626,7 +628,7 @@ class MissionService:
             events.append(NewEvent(am.id, kind, text, vehicle=vehicle))
         am.events_seen = len(rt.events)
         if events:
-            await self._store(self.store.add_events, events)
+            await self._db(self.store.add_events, events)
             for e in events:
                 self.feed.publish(
                     {"type": "event", "mission": am.id, "kind": e.kind, "text": e.text,
@@ -636,12 +638,10 @@ class MissionService:
             r = rt.runs[i]
             if am.phases[i] != str(r.phase) or r.lost:
                 am.phases[i] = str(r.phase)
-                await self._store(
-                    self.store.update_vehicle, am.id, i, phase=str(r.phase), lost=r.lost
-                )
+                await self._db(self.store.update_vehicle, am.id, i, phase=str(r.phase), lost=r.lost)
         if rt is am.main:  # a re-fly's progress is not the plan's (a resume flies the plan)
             progress = [self.progress_of(am, i) for i in rt.active]
-            await self._store(self.store.set_breakpoints, am.id, progress)
+            await self._db(self.store.set_breakpoints, am.id, progress)
         if am.state in ("running", "paused"):
             want = "paused" if rt.paused else "running"
             if want != am.state:
@@ -665,7 +665,7 @@ class MissionService:
     async def _snapshot(self, am: ActiveMission) -> None:
         figs = self.coverage_figures(am)
         raster = am.coverage.snapshot()
-        await self._store(self.store.add_coverage_snapshot, am.id, figs, raster, keep_last=3)
+        await self._db(self.store.add_coverage_snapshot, am.id, figs, raster, keep_last=3)
 
     def coverage_figures(self, am: ActiveMission) -> dict[str, Any]:
         return am.coverage.figures().to_dict()
@@ -725,7 +725,7 @@ class MissionService:
                     raise ServiceError(409, str(e)) from None
         else:
             raise ServiceError(422, f"unknown command {what!r}")
-        await self._store(
+        await self._db(
             self.store.add_event, mission_id, "operator", f"operator: {what}", vehicle=vehicle
         )
         await self._sync(am)

@@ -11,41 +11,69 @@ from gcs.mission.service import MissionService
 
 
 class SlowStore:
-    """A store whose first write blocks until released, as SQLite does under a lock."""
+    """A store whose first call blocks until released, as SQLite does under a lock."""
 
     def __init__(self) -> None:
         self.phase: dict[int, str] = {}
+        self.calls: list[str] = []
         self.release = threading.Event()
-        self.calls = 0
 
     def update_vehicle(self, mission: str, i: int, *, phase: str, lost: bool) -> None:
-        self.calls += 1
-        if self.calls == 1:
+        if not self.calls:
             self.release.wait(5.0)
+        self.calls.append(phase)
         self.phase[i] = phase
 
+    def add_coverage_snapshot(self, mission: str) -> None:
+        if not self.calls:
+            self.release.wait(5.0)
+        self.calls.append("snapshot")
 
-def test_a_cancelled_writer_cannot_overwrite_a_later_write(tmp_path: Path) -> None:
+
+def _service(tmp_path: Path, store: SlowStore) -> MissionService:
+    return MissionService(Settings(data_dir=str(tmp_path), vehicles=[]), store)  # type: ignore[arg-type]
+
+
+def test_a_cancelled_running_write_cannot_overwrite_a_later_one(tmp_path: Path) -> None:
+    """The observer writes "returning" and is cancelled at the mission's end while the write
+    is blocked in the database; the end then writes "landed": "landed" must stay."""
     store = SlowStore()
-    settings = Settings(data_dir=str(tmp_path), vehicles=[])
-    service = MissionService(settings, store)  # type: ignore[arg-type]
+    service = _service(tmp_path, store)
 
     async def scenario() -> None:
-        # the observer writes "returning", is cancelled at the mission's end while its
-        # write is still blocked; the end then writes "landed"
+        db = service._db
         observer = asyncio.create_task(
-            service._store(store.update_vehicle, "m", 0, phase="returning", lost=False)
+            db(store.update_vehicle, "m", 0, phase="returning", lost=False)
         )
         await asyncio.sleep(0.05)
         observer.cancel()
-        final = asyncio.create_task(
-            service._store(store.update_vehicle, "m", 0, phase="landed", lost=False)
-        )
+        final = asyncio.create_task(db(store.update_vehicle, "m", 0, phase="landed", lost=False))
         await asyncio.sleep(0.05)
         store.release.set()
         await final
+        await service.close()
 
     asyncio.run(scenario())
-    service._writer.shutdown(wait=True)
-    assert store.phase == {0: "landed"}
-    assert store.calls == 2
+    assert store.calls == ["returning", "landed"] and store.phase == {0: "landed"}
+
+
+def test_a_cancelled_queued_write_still_lands(tmp_path: Path) -> None:
+    """The observer's "landed" waits behind a snapshot when the observer is cancelled: it
+    must still be written (the observer has already noted the phase as written)."""
+    store = SlowStore()
+    service = _service(tmp_path, store)
+
+    async def scenario() -> None:
+        db = service._db
+        snapshot = asyncio.create_task(db(store.add_coverage_snapshot, "m"))
+        await asyncio.sleep(0.05)
+        observer = asyncio.create_task(db(store.update_vehicle, "m", 0, phase="landed", lost=False))
+        await asyncio.sleep(0.05)
+        observer.cancel()
+        await asyncio.sleep(0.05)
+        store.release.set()
+        await snapshot
+        await service.close()  # waits for the queued writes
+
+    asyncio.run(scenario())
+    assert store.calls == ["snapshot", "landed"] and store.phase == {0: "landed"}
