@@ -345,11 +345,11 @@ class Transits:
         """(K, 2) polyline from a to b; raises NoPathError if there is none.
 
         A* runs on a 0.5 m grid, then on a 0.25 m one where the coarse grid cannot resolve
-        the way (both ends in one cell, or its end pieces cut a grown obstacle): between
-        two obstacles close together every coarse cell may count as occupied.
+        the way (no path, both ends in one cell, or its end pieces cut a grown obstacle):
+        between two obstacles close together every coarse cell may count as occupied.
         """
-        if self.clear(a, b):
-            return np.array([a, b], float)
+        if np.linalg.norm(np.subtract(b, a)) < 1e-6 or self.clear(a, b):
+            return np.array([a, b], float)  # already there (a leg that starts where one ends)
         why = ""
         for resolution in TRANSIT_GRIDS:
             if resolution not in self._grids:
@@ -357,7 +357,11 @@ class Transits:
                 self._grids[resolution] = OccupancyGrid.from_obstacles(
                     centres, radii, polygons, clearance, resolution, bounds
                 )
-            pts = astar(self._grids[resolution], a, b)
+            try:
+                pts = astar(self._grids[resolution], a, b)
+            except NoPathError as e:  # walled off at this cell size: a finer grid may pass
+                why = str(e)
+                continue
             if len(pts) < 2:  # both ends in one cell, the segment still not clear
                 why = "the ends are closer than the A* grid resolves"
                 continue

@@ -77,17 +77,47 @@ def test_transits_go_round_an_obstacle_with_clearance() -> None:
     assert len(straight) == 2
 
 
-def test_a_transit_that_a_star_resolves_to_one_cell_is_no_path() -> None:
-    """A drone already at its leg's start, but inside the transits' margin round a tree:
-    A* gives one vertex; that is "no transit" (the leg is left), not an index error (seen
-    on the many-obstacles field on the numpy path)."""
+def test_a_transit_to_where_the_drone_is_is_no_move_even_inside_the_margin() -> None:
+    """A leg that starts where the last one ended, inside the transits' margin round a tree
+    (contour legs run there): no transit is needed, so none is refused."""
     tree = Point(10.0, 5.0).buffer(2.0)
     circles = (np.array([[10.0, 5.0]]), np.array([2.0]))
     tr = refly.Transits(tree, 1.5, (-5, -5, 25, 15), circles, [])
     here = np.array([10.0, 8.4])  # 3.4 m from the centre: inside 2 + 1.5
     assert not tr.clear(here, here)
+    assert np.array_equal(tr.path(here, here.copy()), [here, here])
+
+
+def test_a_transit_a_star_cannot_resolve_is_no_path_not_an_index_error(monkeypatch) -> None:
+    """Both grids give one vertex (both ends snapped to one free cell) and the segment is
+    not clear: that is "no transit" (the caller drops the leg), not an IndexError."""
+    tree = Point(10.0, 5.0).buffer(2.0)
+    circles = (np.array([[10.0, 5.0]]), np.array([2.0]))
+    tr = refly.Transits(tree, 1.5, (-5, -5, 25, 15), circles, [])
+    a, b = np.array([10.0, 8.4]), np.array([10.2, 8.4])
+    monkeypatch.setattr(refly, "astar", lambda grid, s, g: np.array([s]))
     with pytest.raises(NoPathError, match="closer than the A\\* grid"):
-        tr.path(here, here.copy())
+        tr.path(a, b)
+
+
+def test_a_transit_walled_off_on_the_coarse_grid_tries_the_fine_one(monkeypatch) -> None:
+    tree = Point(10.0, 5.0).buffer(2.0)
+    circles = (np.array([[10.0, 5.0]]), np.array([2.0]))
+    tr = refly.Transits(tree, 1.5, (-5, -5, 25, 15), circles, [])
+    tried: list[float] = []
+    real = refly.astar
+
+    def astar(grid, s, g):
+        tried.append(grid.resolution)
+        if grid.resolution > 0.3:
+            raise NoPathError("walled off")
+        return real(grid, s, g)
+
+    monkeypatch.setattr(refly, "astar", astar)
+    path = tr.path(np.array([0.0, 5.0]), np.array([20.0, 5.0]))
+    assert tried == [0.5, 0.25]
+    # clear of the tree grown by 1.5 m (as a 64-gon: up to 5 mm inside the true circle)
+    assert shapely.LineString(path).distance(Point(10, 5)) >= 2.0 + 1.5 - 0.005
 
 
 def test_placement_delays_a_drone_that_would_cross_another() -> None:
