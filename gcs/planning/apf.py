@@ -131,6 +131,10 @@ class Obstacles:
                 owner += [k] * (len(c) - 1)
         object.__setattr__(self, "_edges", np.concatenate(edges) if edges else np.zeros((0, 2, 2)))
         object.__setattr__(self, "_owner", np.asarray(owner, dtype=int))
+        nc = len(self.radii)
+        object.__setattr__(
+            self, "_term_obstacle", np.concatenate([np.arange(nc), nc + self._owner]).astype(int)
+        )
         object.__setattr__(
             self,
             "_centroids",
@@ -162,8 +166,7 @@ class Obstacles:
     @property
     def term_obstacle(self) -> np.ndarray:
         """Per force term (M,): the obstacle it belongs to (a polygon's edges share one)."""
-        nc = len(self.radii)
-        return np.concatenate([np.arange(nc), nc + self._owner]).astype(int)
+        return self._term_obstacle
 
     @property
     def count(self) -> int:
@@ -418,7 +421,8 @@ def _budget(dv: np.ndarray, v_old: np.ndarray, goal_velocity: np.ndarray, lim: f
     by up to a metre, pushing its neighbour off theirs. So while the change brakes the
     drone's speed across its goal's direction of travel (faster than ``BRAKE_ACROSS``), that
     part is served first and the change along the lane gets what is left; otherwise (and
-    for a hovering goal) the whole change is shrunk alike.
+    for a hovering goal) the whole change is shrunk alike. Where a braking envelope then
+    binds, :func:`step` shrinks this change as a whole to make room for it.
     """
     gv_norm = np.sqrt((goal_velocity * goal_velocity).sum(axis=-1))[..., None]
     u = np.where(gv_norm > MOVING, goal_velocity / np.maximum(gv_norm, 1e-12), 0.0)

@@ -32,7 +32,8 @@ def _run(jit: bool, seed: int, steps: int = 120) -> list[tuple[np.ndarray, ...]]
     v0 = np.tile([4.0, 0.0], (b, n, 1)) + rng.normal(0, 0.5, (b, n, 2))
     state = new_state(p0, v0, obs.count)
     goal = p0 + np.array([35.0, rng.uniform(-3, 3)])
-    gvel = np.tile([rng.uniform(0, 4), 0.0], (b, n, 1))
+    heading = rng.uniform(-0.4, 0.4) if seed % 2 else 0.0  # some goals not along x
+    gvel = np.tile(rng.uniform(0, 4) * np.array([np.cos(heading), np.sin(heading)]), (b, n, 1))
     apf.USE_JIT = jit
     out = []
     try:
@@ -163,3 +164,24 @@ def test_a_stuck_formation_is_named_the_same_either_way() -> None:
             apf.USE_JIT = True
         messages.append(str(e.value))
     assert messages[0] == messages[1]
+
+
+def test_the_runs_compared_exercise_the_braking_budget(monkeypatch) -> None:
+    """Some steps of the compared runs brake across the goal's travel first (apf._budget's
+    branch), so the compiled twin of that branch is held to the numpy one too."""
+    braked = []
+    real = apf._budget
+
+    def budget(dv, v_old, goal_velocity, lim):
+        gn = np.linalg.norm(goal_velocity, axis=-1, keepdims=True)
+        u = np.where(gn > apf.MOVING, goal_velocity / np.maximum(gn, 1e-12), 0.0)
+        across = dv - (dv * u).sum(-1, keepdims=True) * u
+        v_across = v_old - (v_old * u).sum(-1, keepdims=True) * u
+        fast = np.linalg.norm(v_across, axis=-1) > apf.BRAKE_ACROSS
+        braked.append(int((((across * v_across).sum(-1) < 0) & fast).sum()))
+        return real(dv, v_old, goal_velocity, lim)
+
+    monkeypatch.setattr(apf, "_budget", budget)
+    for seed in range(8):
+        _run(False, seed)
+    assert sum(braked) > 50, sum(braked)
