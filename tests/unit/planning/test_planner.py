@@ -105,7 +105,8 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
     corner a flat swath cannot reach where a lane meets an oblique edge is not the lane's.
     "Away" is 20 m beyond the grown surface of every obstacle: the detour and the rejoin of
     drones round an obstacle leave gaps there (re-flown by ``refly_gaps`` and the coverage
-    layer); everywhere else every lane must be sprayed. 1.0 when nothing is left to check.
+    layer); everywhere else every lane must be sprayed. 1.0 when nothing is left to check
+    (0.0 if the lanes reach nothing of a field wider than a few swaths away from obstacles).
     """
     params = plan.params
     r = params.spray_radius
@@ -135,9 +136,10 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
     sprayed = shapely.union_all(capsules)
     apf = effective_apf(params)
     near = shapely.union_all([o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles])
-    target = shapely.union_all(reach).intersection(field.sprayable()).difference(near)
-    if target.area < 1.0:
-        return 1.0
+    away = field.sprayable().difference(near)
+    target = shapely.union_all(reach).intersection(away)
+    if target.area < 1.0:  # nothing to check; but lanes that reach none of the field are wrong
+        return 1.0 if away.area < 1.0 or plan.params.drones * 2 * r * 10 > away.area else 0.0
     return float(target.intersection(sprayed).area / target.area)
 
 
