@@ -1,12 +1,15 @@
 """Fixtures for the REST service against :mod:`gcs.sim` vehicles over real MAVLink.
 
-- ``live_gcs(n, absent=0)``: a started :class:`SimFleet` of ``n`` vehicles (fast boot,
+- ``live_gcs(n, absent=0, speedup=SPEEDUP, process=False)``: a started :class:`SimFleet` of
+  ``n`` vehicles (fast boot,
   ``SPEEDUP`` × real time, free UDP ports below the ephemeral range) and a real uvicorn server
   running ``create_app(Settings(...))`` on 127.0.0.1 in a background thread, its store a SQLite file
   under ``tmp_path``; returned once ``/health`` reports every simulated vehicle connected.
   ``absent`` more vehicles are configured on free ports where nothing runs.
   :meth:`LiveGcs.stop_server` / :meth:`LiveGcs.start_server` restart the service on the same
   database (a service restart mid-mission). Server and fleet are stopped at teardown.
+  ``process=True`` runs the fleet in a child process (:class:`RemoteFleet`): the service then
+  has this process's GIL to itself, as it has in the field, and its stream ticks on time.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import httpx
@@ -30,6 +34,7 @@ from gcs.api.app import create_app
 from gcs.config import Settings, VehicleSpec
 from gcs.sim import BootTiming, FleetConfig, SimFleet
 from gcs.sim.ports import find_free_base
+from gcs.sim.process import SimProcess
 
 SPEEDUP = 3.0
 OPERATOR = {"X-API-Key": "op-key"}
@@ -56,10 +61,57 @@ def poll(fn: Callable[[], Any], timeout: float, what: str, every: float = 0.2) -
         time.sleep(every)
 
 
+class RemoteFleet:
+    """A :class:`SimFleet` run by ``python -m gcs.sim`` in a child process, with the surface
+    the tests use of an in-process one: ``config``, ``endpoints``, ``snapshot()`` and ``now``
+    (over the simulator's control interface), ``stop()``, ``error``, ``overruns``."""
+
+    def __init__(self, cfg: FleetConfig) -> None:
+        self.config = cfg
+        self.error: BaseException | None = None
+        self.overruns = 0
+        self._now = 0.0
+        self._lock = threading.Lock()
+        args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
+                "--local-base-port", "0", "--speedup", repr(cfg.speedup), "--boot", "fast",
+                "--control-port", "0"]  # fmt: skip
+        self.sim = SimProcess(args)
+        self._control: Any = None
+        self.endpoints: list[SimpleNamespace] = []
+
+    def start(self) -> RemoteFleet:
+        self.sim.start()
+        self.endpoints = [SimpleNamespace(**ep) for ep in self.sim.endpoints]
+        self._control = self.sim.control()
+        for i, snap in enumerate(self.snapshot()):  # the child's homes are the config's
+            lat, lon = self.config.home_of(i)
+            assert abs(snap["lat"] - lat) < 1e-6 and abs(snap["lon"] - lon) < 1e-6, (i, snap)
+        return self
+
+    @property
+    def now(self) -> float:
+        return self._now
+
+    def snapshot(self) -> list[dict[str, Any]]:
+        with self._lock:  # one request at a time on the control connection
+            reply = self._control.call("status")
+        self._now = float(reply["t"])
+        return list(reply["vehicles"])
+
+    def stop(self) -> None:
+        if self._control is not None:
+            self._control.close()
+            self._control = None
+        if self.sim.stop() not in (0, None):
+            self.error = RuntimeError("the simulator process did not stop cleanly")
+
+
 class LiveGcs:
     """A simulated fleet and the GCS service flying it, reachable over HTTP."""
 
-    def __init__(self, fleet: SimFleet, tmp_path: Path, extra_urls: tuple[str, ...]) -> None:
+    def __init__(
+        self, fleet: SimFleet | RemoteFleet, tmp_path: Path, extra_urls: tuple[str, ...]
+    ) -> None:
         self.fleet = fleet
         self.tmp_path = tmp_path
         specs = [VehicleSpec(url=ep.mavsdk_url) for ep in fleet.endpoints]
@@ -167,11 +219,14 @@ class LiveGcs:
 
 @pytest.fixture
 def live_gcs(tmp_path: Path) -> Iterator[Callable[..., LiveGcs]]:
-    made: list[tuple[SimFleet, LiveGcs]] = []
+    made: list[tuple[SimFleet | RemoteFleet, LiveGcs]] = []
 
-    def make(count: int, absent: int = 0, speedup: float = SPEEDUP) -> LiveGcs:
+    def make(
+        count: int, absent: int = 0, speedup: float = SPEEDUP, process: bool = False
+    ) -> LiveGcs:
         """``count`` simulated vehicles, then ``absent`` configured where nothing runs;
-        ``speedup``: the simulator's pace (and the service's time scale)."""
+        ``speedup``: the simulator's pace (and the service's time scale); ``process``: the
+        simulator in a child process."""
         cfg = FleetConfig(
             count=count,
             base_port=find_free_base(count),
@@ -179,7 +234,7 @@ def live_gcs(tmp_path: Path) -> Iterator[Callable[..., LiveGcs]]:
             boot=BootTiming.fast(),
             speedup=speedup,
         )
-        fleet = SimFleet(cfg).start()
+        fleet = RemoteFleet(cfg).start() if process else SimFleet(cfg).start()
         base = find_free_base(absent) if absent else 0
         extra = tuple(f"udpin://127.0.0.1:{base + k}" for k in range(absent))
         gcs = LiveGcs(fleet, tmp_path, extra)
