@@ -11,8 +11,10 @@ observer is cancelled, its thread is not) and the store kept the stale phase.
   backend), connected in the background with retries, so a vehicle switched on after the
   service joins by itself. Vehicle ids: the spec's ``name`` or ``drone<k>``.
 - :class:`ActiveMission`: a :class:`MissionRuntime` task plus a 10 Hz *observer* that feeds the
-  as-applied map (:class:`gcs.coverage.live.LiveCoverage`) from telemetry — position and the
-  pump state the vehicle reports (the commanded state where a vehicle reports none) — and
+  as-applied map (:class:`gcs.coverage.live.LiveCoverage`) from telemetry — every position
+  report since its last round, at the time it arrived, with the pump state the vehicle
+  reported with it (the commanded state where a vehicle reports none, or a command is newer
+  than the report can show) — and
   writes what changed to the store once a second: vehicle phases, new events, each vehicle's
   progress τᵢ as its breakpoint (so a service restart can resume every vehicle where it was),
   and a coverage snapshot every 10 s. At the end it writes the report (the paper's table).
@@ -576,6 +578,8 @@ class MissionService:
 
     async def _observe(self, am: ActiveMission) -> None:
         """10 Hz: telemetry → as-applied map; 1 Hz: phases/events/progress → store."""
+        for link in am.runtime.links:
+            link.take_track()  # what was reported before the mission is not its map
         k = 0
         while True:
             await asyncio.sleep(0.1)
@@ -587,33 +591,44 @@ class MissionService:
                 await self._snapshot(am)
 
     def _sample(self, am: ActiveMission) -> None:
+        """Feed the as-applied map every position report since the last call, each at the
+        time it arrived, with the pump state of that moment."""
         rt = am.runtime
-        t = time.monotonic()
+        now = time.monotonic()
+        scale = rt.cfg.time_scale
+        q_max = rt.plan.params.pump_flow_max_l_min
         for i in rt.active:
-            s = rt.links[i].state()
-            if not math.isfinite(s.lat):
+            batch = rt.links[i].take_track()
+            if batch.size == 0:
                 continue
             r = rt.runs[i]
-            reported = math.isfinite(s.pump)
-            pump = s.pump > 0.05 if reported else r.pump_on
-            level = s.pump if reported else r.pump_level
+            reported = np.isfinite(batch.pump)
+            pump = np.where(reported, batch.pump > 0.05, r.pump_on)
+            level = np.where(reported, batch.pump, r.pump_level)
             # The reported pump lags an accepted command by up to one report period (10 Hz
             # on the pymavlink link, which asks for it; PX4's 1 Hz default on MAVSDK, a 4 m
-            # strip at spray speed), so the command counts until the report can follow it.
-            last = r.pump_events[-1] if r.pump_events else None
-            if last is not None and last[2] and rt.tau_of(i) - last[0] < PUMP_REPORT_S:
-                pump, level = last[1], r.pump_level
+            # strip at spray speed), so a command counts from its time until the report can
+            # follow it (or the next command).
+            tau = rt.tau_of(i) - (now - batch.t) * scale  # each report's mission time
+            events = [e for e in r.pump_events[-8:] if e[2]]
+            for k, (tau_e, on, _) in enumerate(events):
+                until = tau_e + PUMP_REPORT_S
+                if k + 1 < len(events):
+                    until = min(until, events[k + 1][0])
+                window = (tau >= tau_e) & (tau < until)
+                pump = np.where(window, on, pump)
+                level = np.where(window, r.pump_level, level)
             flying_plan = r.phase == Phase.SPRAYING and not rt.paused
-            am.coverage.add(
+            am.coverage.add_many(
                 i,
-                t * rt.cfg.time_scale,
-                np.array(s.enu[:2]),
+                batch.t * scale,
+                batch.xy,
                 pump,
-                airborne=s.in_air or s.armed,
+                airborne=batch.airborne,
                 on_plan=flying_plan,
                 # l per minute of mission time, the time the map is kept in (the simulator's)
-                flow_l_min=level * rt.plan.params.pump_flow_max_l_min if pump else 0.0,
-                speed_m_s=math.hypot(*s.velocity_enu[:2]),
+                flow_l_min=np.where(pump, level * q_max, 0.0),
+                speed_m_s=batch.speed,
             )
 
     async def _sync(self, am: ActiveMission) -> None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from gcs.geo import LocalFrame
 from gcs.vehicle.autopilot import AutopilotBehaviour, Mode
-from gcs.vehicle.telemetry import TelemetryTracker, VehicleState
+from gcs.vehicle.telemetry import TelemetryTracker, TrackBatch, VehicleState
 
 NAN = math.nan
 
@@ -96,6 +96,11 @@ class VehicleLink(abc.ABC):
     @abc.abstractmethod
     def history(self) -> Sequence[VehicleState]:
         """The bounded state history, oldest first."""
+
+    def take_track(self) -> TrackBatch:
+        """Every position report since the last call, with its arrival time (one consumer:
+        the as-applied map)."""
+        return self.tracker.take_track()
 
     @abc.abstractmethod
     async def arm(self) -> bool: ...

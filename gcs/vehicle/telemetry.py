@@ -11,6 +11,12 @@ radians (roll, pitch, yaw with yaw from east CCW). Time: ``last_heard`` is ``tim
 ENU is computed lazily on the reading thread (:meth:`TelemetryTracker.snapshot`,
 :meth:`TelemetryTracker.history_states`), never on a backend's receive thread: pyproj's shared
 transformer crashed (SIGSEGV) when called from MAVSDK's native callback threads.
+Track: every position report is also kept, with the time it arrived and what was known with
+it (velocity, reported pump, airborne), in a bounded ring (``track_len``, ≈ 80 s at 50 Hz)
+that :meth:`TelemetryTracker.take_track` empties: the as-applied map stamps the swath between
+the positions the autopilot reported, not between snapshots polled at the map's own rate (at
+10 Hz of wall time a 4 m/s lane got a point every 0.4 m, and every 1.2 m in a 3× simulator,
+and a pump switch was located to within that).
 Link quality is the fraction of expected heartbeats heard over the last 5 s (1 Hz expected),
 clipped to [0, 1]; it is a coarse health figure, not a packet-loss measurement.
 """
@@ -22,6 +28,9 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
+
+import numpy as np
 
 from gcs.geo import LocalFrame, wrap_pi
 
@@ -61,6 +70,21 @@ class VehicleState:
         return (time.monotonic() if now is None else now) - self.last_heard
 
 
+class TrackBatch(NamedTuple):
+    """Position reports taken from a tracker, oldest first (n samples)."""
+
+    t: np.ndarray  # (n,) time.monotonic() at arrival
+    xy: np.ndarray  # (n, 2) ENU metres about the mission origin (NaN without a frame)
+    alt_rel: np.ndarray  # (n,) metres above home
+    speed: np.ndarray  # (n,) horizontal ground speed m/s (the latest velocity report)
+    pump: np.ndarray  # (n,) the latest reported pump flow fraction (NaN: none reported)
+    airborne: np.ndarray  # (n,) bool: in air or armed
+
+    @property
+    def size(self) -> int:
+        return int(self.t.size)
+
+
 @dataclass
 class TelemetryTracker:
     """Thread-safe latest state + bounded history for one vehicle."""
@@ -69,10 +93,14 @@ class TelemetryTracker:
     history_len: int = 600
     history_dt: float = 0.1
     state: VehicleState = field(default_factory=VehicleState)
+    track_len: int = 4096
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
         self.history: deque[VehicleState] = deque(maxlen=self.history_len)
+        self._track: deque[tuple[float, float, float, float, float, float, bool]] = deque(
+            maxlen=self.track_len
+        )
         self._hb_times: deque[float] = deque(maxlen=16)
         self._last_snap = -math.inf
         self._enu_key: tuple[float, float] | None = None
@@ -84,6 +112,12 @@ class TelemetryTracker:
         with self._lock:
             s = replace(self.state, last_heard=now, **changes)  # type: ignore[arg-type]
             self.state = s
+            if "lat" in changes:
+                v = s.velocity_enu
+                self._track.append(
+                    (now, s.lat, s.lon, s.alt_rel, math.hypot(v[0], v[1]), s.pump,
+                     s.in_air or s.armed)
+                )  # fmt: skip
             if now - self._last_snap >= self.history_dt:
                 self.history.append(s)
                 self._last_snap = now
@@ -118,6 +152,19 @@ class TelemetryTracker:
             replace(h, enu=(float(a), float(b), h.alt_rel))
             for h, a, b in zip(hist, x, y, strict=True)
         ]
+
+    def take_track(self) -> TrackBatch:
+        """The position reports since the last call (at most ``track_len``), ENU computed
+        here on the caller's thread; the ring is emptied."""
+        with self._lock:
+            rows = list(self._track)
+            self._track.clear()
+        a = np.array(rows, dtype=float).reshape(-1, 7)
+        xy = np.full((len(a), 2), NAN)
+        if self.frame is not None and len(a):
+            x, y = self.frame.to_enu(a[:, 2], a[:, 1])
+            xy[:, 0], xy[:, 1] = x, y
+        return TrackBatch(a[:, 0], xy, a[:, 3], a[:, 4], a[:, 5], a[:, 6] > 0.5)
 
     def _with_enu(self, s: VehicleState) -> VehicleState:
         if self.frame is None or not math.isfinite(s.lat):

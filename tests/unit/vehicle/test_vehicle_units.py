@@ -9,6 +9,7 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav
@@ -70,6 +71,37 @@ def test_tracker_enu_about_the_mission_origin_and_bounded_history() -> None:
     hist = tr.history_states()
     assert len(hist) == 5 and hist[-1].enu == pytest.approx(s.enu)
     assert s.silent_for(12.0) == pytest.approx(3.0)
+
+
+def test_track_keeps_every_position_report_with_what_came_with_it() -> None:
+    """The as-applied map's input: each position report at its arrival time, with the
+    velocity, reported pump and airborne state of that moment; taking it empties the ring,
+    which is bounded; other messages add nothing."""
+    frame = LocalFrame(8.5456, 47.3977)
+    tr = TelemetryTracker(frame=frame, history_dt=1.0, track_len=50)
+    tr.update(now=0.0, armed=True)
+    for k in range(40):  # a 50 Hz position stream, far faster than the history's 1 Hz
+        lon, lat = frame.to_lonlat(0.08 * k, 1.0)
+        pump = 0.6 if k >= 20 else 0.0
+        tr.update(now=0.02 * k, pump=pump)  # a pump report between positions
+        tr.update(now=0.02 * k + 0.01, lat=float(lat), lon=float(lon), alt_rel=3.0,
+                  velocity_enu=(4.0, 3.0, 0.0))  # fmt: skip
+    b = tr.take_track()
+    assert b.size == 40 and len(tr.history) < 5
+    np.testing.assert_allclose(b.t, 0.02 * np.arange(40) + 0.01)
+    np.testing.assert_allclose(b.xy[:, 0], 0.08 * np.arange(40), atol=1e-6)
+    np.testing.assert_allclose(b.xy[:, 1], 1.0, atol=1e-6)
+    assert (b.speed == 5.0).all() and (b.alt_rel == 3.0).all() and b.airborne.all()
+    assert (b.pump[:20] == 0.0).all() and (b.pump[20:] == 0.6).all()
+    assert tr.take_track().size == 0  # taken
+    for k in range(80):
+        tr.update(now=1.0 + k, lat=47.3977, lon=8.5456)
+    b = tr.take_track()
+    assert b.size == 50 and b.t[0] == 31.0  # bounded: the newest kept
+    bare = TelemetryTracker()
+    bare.update(now=0.0, lat=47.3977, lon=8.5456)
+    b = bare.take_track()
+    assert b.size == 1 and np.isnan(b.xy).all()  # no frame: no ENU, and no error
 
 
 def test_link_quality_from_heartbeats() -> None:
