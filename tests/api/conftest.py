@@ -1,6 +1,6 @@
 """Fixtures for the REST service against :mod:`gcs.sim` vehicles over real MAVLink.
 
-- ``live_gcs(n, absent=0, speedup=SPEEDUP, process=False)``: a started :class:`SimFleet` of
+- ``live_gcs(n, absent=0, speedup=SPEEDUP, process=True)``: a started simulated fleet of
   ``n`` vehicles (fast boot,
   ``SPEEDUP`` × real time, free UDP ports below the ephemeral range) and a real uvicorn server
   running ``create_app(Settings(...))`` on 127.0.0.1 in a background thread, its store a SQLite file
@@ -8,8 +8,9 @@
   ``absent`` more vehicles are configured on free ports where nothing runs.
   :meth:`LiveGcs.stop_server` / :meth:`LiveGcs.start_server` restart the service on the same
   database (a service restart mid-mission). Server and fleet are stopped at teardown.
-  ``process=True`` runs the fleet in a child process (:class:`RemoteFleet`): the service then
-  has this process's GIL to itself, as it has in the field, and its stream ticks on time.
+  By default the fleet runs in a child process (:class:`RemoteFleet`): the service then has
+  this process's GIL to itself, as it has in the field, and its stream ticks on time;
+  ``process=False`` runs a :class:`SimFleet` in this process.
 """
 
 from __future__ import annotations
@@ -97,6 +98,12 @@ class RemoteFleet:
             reply = self._control.call("status")
         self._now = float(reply["t"])
         return list(reply["vehicles"])
+
+    def refill(
+        self, vehicle: int | None = None, tank_l: float | None = None, battery: float | None = None
+    ) -> None:
+        with self._lock:
+            self._control.call("refill", vehicle=vehicle, tank_l=tank_l, battery=battery)
 
     def stop(self) -> None:
         if self._control is not None:
@@ -222,7 +229,7 @@ def live_gcs(tmp_path: Path) -> Iterator[Callable[..., LiveGcs]]:
     made: list[tuple[SimFleet | RemoteFleet, LiveGcs]] = []
 
     def make(
-        count: int, absent: int = 0, speedup: float = SPEEDUP, process: bool = False
+        count: int, absent: int = 0, speedup: float = SPEEDUP, process: bool = True
     ) -> LiveGcs:
         """``count`` simulated vehicles, then ``absent`` configured where nothing runs;
         ``speedup``: the simulator's pace (and the service's time scale); ``process``: the

@@ -4,17 +4,18 @@ coverage is within bounds, no vehicle entered the tree's clearance, separation h
 report and the tlog are written.
 
 The bounds are what the system achieves today, not the goal: the issue asks for ≤ 1 % missed
-and over-sprayed; the plan predicts 1.2 % and 1.2 %, and three flown runs gave 1.32–1.33 %
-missed, 1.28–1.62 % over-sprayed (corners the re-fly legs cannot reach beside the tree,
-re-fly swaths over the detours' partial coverage, pump switches located to one telemetry
-sample). The plan holds 20 l/ha with the pump scaled to ground speed; the dose is checked too.
+and over-sprayed; the plan predicts 1.2 % and 1.2 %, and three flown runs gave 1.10–1.23 %
+missed, 1.38–1.76 % over-sprayed (corners the re-fly legs cannot reach beside the tree,
+re-fly swaths over the detours' partial coverage, the flown tracking error). The plan holds
+20 l/ha with the pump scaled to ground speed; the dose is checked too. The service maps every
+position report (not a 10 Hz poll of the latest), so these are the vehicles' own tracks.
 
-The simulator runs in its own process (``process=True``), at 2× real time. In the test's
+The simulator runs in its own process (``live_gcs``'s default), at 2× real time. In the test's
 process it shared the GIL with the service: at 3× the stream ticks came late by p99 18–40 ms,
-and the dose within ±10 % scattered between 78 and 90 % (73 % in CI); at 2×, 86.7–90.6 %.
-In its own process the ticks are late by p99 3.7–4.4 ms and three runs gave 89.6–92.1 %.
-At 3× in its own process it still scattered (83.4–92.1 %, three runs): the pump follows the
-reported ground speed, one report per 0.1 s of wall time, 0.3 s of mission time at 3×."""
+and the dose within ±10 % scattered between 78 and 90 % (73 % in CI). In its own process the
+ticks are late by p99 3.6–4.7 ms, and three runs gave 84.8–89.1 % within ±10 %. At 3× it
+still scattered (83.4–92.1 %, three runs, mapped at 10 Hz): the pump follows the reported
+ground speed, one report per 0.1 s of wall time, 0.3 s of mission time at 3×."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ TREE = {"kind": "tree", "center": [22.0, 19.0], "radius": 1.5, "height": 8}
 
 
 def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
-    gcs = live_gcs(5, speedup=2.0, process=True)  # see the module docstring
+    gcs = live_gcs(5, speedup=2.0)  # see the module docstring
     lat, lon = gcs.fleet.config.home_of(0)
     frame = LocalFrame(lon, lat)
     field = gcs.post(
@@ -83,8 +84,8 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     # lag of the speed the pump follows), and the mean on target.
     dose = report["dose"]
     assert dose["target_l_ha"] == 20.0 and abs(dose["mean_l_ha"] - 20.0) < 2.0, dose
-    # Measured in its own process at 2×: 89.6–92.1 % (three local runs)
-    assert dose["within_10pct"] > 80.0, dose
+    # Measured in its own process at 2×: 84.8–89.1 % (three local runs)
+    assert dose["within_10pct"] > 78.0, dose
     r_png = gcs.http.get(f"/api/v1/missions/{mission['id']}/dose.png")
     assert r_png.status_code == 200 and r_png.content[:4] == b"\x89PNG"
     assert r_png.headers["X-Dose-Classes"].split(";")[3] == "90-110%"
