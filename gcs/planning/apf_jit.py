@@ -240,16 +240,17 @@ def step_compiled(
                                 continue
                             own_i, amb_i = _own_side(p, goal, gvel, cen, b, i, j, sin_amb)
                             kept = _engaged(side, b, i, j, nc, owner)
-                            lead = _engaged(side, b, 0, j, nc, owner)
                             if kept != 0:
                                 side[b, i, j] = kept
                             elif i == 0 or not amb_i:
                                 side[b, i, j] = own_i
-                            elif lead != 0:
-                                side[b, i, j] = lead
                             else:
-                                own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
-                                side[b, i, j] = own0
+                                lead = _engaged(side, b, 0, j, nc, owner)
+                                if lead != 0:
+                                    side[b, i, j] = lead
+                                else:
+                                    own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
+                                    side[b, i, j] = own0
             for b in range(nb):
                 for i in range(n):
                     fx = 0.0

@@ -70,7 +70,7 @@ class RemoteFleet:
     def __init__(self, cfg: FleetConfig) -> None:
         self.config = cfg
         self.error: BaseException | None = None
-        self.overruns = 0
+        self.overruns = 0  # not reported across the process (sim_pace's speed-up still is)
         self._now = 0.0
         self._lock = threading.Lock()
         args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
