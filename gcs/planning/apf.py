@@ -51,10 +51,11 @@ forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/
 rather than orbiting it. Three safety layers of ours keep the output flyable: the speed toward
 any obstacle is limited to the discrete braking envelope of ``d − d_stop``
 (``u = −a·dt + √((a·dt)² + 2a·gap)``, so a drone at the envelope is still inside it after the
-step), the closing speed of every pair of drones likewise, and the velocity changes by at most
-``a_max·dt`` per step with the envelopes served first from that budget; within it, a change
-that brakes the drone's speed across its goal's direction of travel is served before the
-change along it (a drone rejoining its line while its slot speeds up otherwise overshot it).
+step; the terms are met one after another, nearest first, a few rounds), the closing speed
+of every pair of drones likewise, and the velocity changes by at most ``a_max·dt`` per step
+with the envelopes served first from that budget; within it, a change that brakes the
+drone's speed across its goal's direction of travel is served before the change along it
+(a drone rejoining its line while its slot speeds up otherwise overshot it).
 The paper's heading ``ψ = atan2(F_y, F_x)`` is not used for the yaw setpoint: the planner
 yaws the formation along its route (a sprayer's nozzles do not care, and a yaw that followed
 each detour would spin the drone whenever it slows through zero);
@@ -78,6 +79,7 @@ HYSTERESIS = 1.25  # the loop side is released beyond HYSTERESIS × ρ0
 LOOK_AHEAD = 2.0  # s: the side is chosen toward where the moving goal will be
 MOVING = 0.1  # m/s: a goal slower than this is hovering: no lane direction to brake across
 BRAKE_ACROSS = 0.3  # m/s: braking across the lane above this speed comes first in a_max
+OBSTACLE_PASSES = 3  # rounds of projecting a velocity on the obstacle terms' envelopes
 
 
 @dataclass(frozen=True)
@@ -474,18 +476,35 @@ def _obstacle_brake(d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: float):
     """The obstacle envelope for surface distances ``d`` (B, N, M) and normals: a function
     removing any speed toward an obstacle beyond the braking envelope of ``d − d_stop``.
 
-    All obstacles at once: corrections add up, which errs on the safe side where two zones
-    overlap. The envelope is computed once per step; the returned function is applied to
-    each candidate velocity.
+    The terms are projected on one after another, nearest first, for up to
+    ``OBSTACLE_PASSES`` rounds: the nearest wall takes off what it must and the walls behind
+    it are then met already. Adding every term's correction at once instead counted a
+    building's walls and corners again and again; 3 m from a barn it cancelled a drone's
+    whole command, and the drone stood there for good, outside the loop force's reach. The
+    envelope is computed once per step; the returned function is applied to each candidate
+    velocity.
     """
     allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
+    order = np.argsort(allowed, axis=-1, kind="stable")
+    n_sorted = np.take_along_axis(nrm, order[..., None], axis=2)  # (B, N, M, 2) nearest first
+    a_sorted = np.take_along_axis(allowed, order, axis=2)
 
     def apply(v: np.ndarray) -> np.ndarray:
         toward = -(v[..., None, :] * nrm).sum(axis=-1)
-        excess = np.maximum(toward - allowed, 0.0)
-        if not excess.any():
+        if not (toward > allowed).any():
             return v
-        return v + (excess[..., None] * nrm).sum(axis=-2)
+        out = v
+        for _ in range(OBSTACLE_PASSES):
+            moved = False
+            for r in range(a_sorted.shape[-1]):
+                n_r = n_sorted[:, :, r]
+                excess = np.maximum(-(out * n_r).sum(axis=-1) - a_sorted[:, :, r], 0.0)
+                if excess.any():
+                    out = out + excess[..., None] * n_r
+                    moved = True
+            if not moved:
+                break
+        return out
 
     return apply
 

@@ -27,7 +27,15 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.planning.apf import BRAKE_ACROSS, D_MIN, D_STOP, HYSTERESIS, LOOK_AHEAD, MOVING
+from gcs.planning.apf import (
+    BRAKE_ACROSS,
+    D_MIN,
+    D_STOP,
+    HYSTERESIS,
+    LOOK_AHEAD,
+    MOVING,
+    OBSTACLE_PASSES,
+)
 
 
 @njit(cache=True)
@@ -37,34 +45,42 @@ def _envelope(gap: float, a: float, dt: float) -> float:
 
 
 @njit(cache=True)
-def _obstacle_apply(v, nrm, allowed, use):
+def _obstacle_apply(v, nrm, allowed, order, use):
     """The obstacle envelope on velocities v (B, N, 2): a new array, or v itself when no
-    drone in the batch exceeds it (numpy's ``if not excess.any(): return v``)."""
+    drone in the batch exceeds it (numpy's ``if not (toward > allowed).any(): return v``);
+    the terms projected on nearest first (``order``), up to OBSTACLE_PASSES rounds."""
     nb, n, m = allowed.shape
     if not use or m == 0:
         return v, False
-    excess = np.zeros((nb, n, m))
     anyx = False
     for b in range(nb):
         for i in range(n):
             for j in range(m):
                 toward = -(v[b, i, 0] * nrm[b, i, j, 0] + v[b, i, 1] * nrm[b, i, j, 1])
-                x = toward - allowed[b, i, j]
-                if x > 0.0:
-                    excess[b, i, j] = x
+                if toward > allowed[b, i, j]:
                     anyx = True
     if not anyx:
         return v, False
     out = v.copy()
     for b in range(nb):
         for i in range(n):
-            sx = 0.0
-            sy = 0.0
-            for j in range(m):
-                sx += excess[b, i, j] * nrm[b, i, j, 0]
-                sy += excess[b, i, j] * nrm[b, i, j, 1]
-            out[b, i, 0] += sx
-            out[b, i, 1] += sy
+            vx = out[b, i, 0]
+            vy = out[b, i, 1]
+            for _ in range(OBSTACLE_PASSES):
+                moved = False
+                for r in range(m):
+                    j = order[b, i, r]
+                    nx = nrm[b, i, j, 0]
+                    ny = nrm[b, i, j, 1]
+                    x = -(vx * nx + vy * ny) - allowed[b, i, j]
+                    if x > 0.0:
+                        vx = vx + x * nx
+                        vy = vy + x * ny
+                        moved = True
+                if not moved:
+                    break
+            out[b, i, 0] = vx
+            out[b, i, 1] = vy
     return out, True
 
 
@@ -108,13 +124,13 @@ def _pair_apply(v, pi, pk, u, allowed):
 
 
 @njit(cache=True)
-def _constrain(vel, nrm, allowed_o, use_o, pi, pk, u, allowed_p, use_p):
+def _constrain(vel, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p):
     if use_o:
-        vel, _ = _obstacle_apply(vel, nrm, allowed_o, True)
+        vel, _ = _obstacle_apply(vel, nrm, allowed_o, order_o, True)
     if use_p:
         braked, changed = _pair_apply(vel, pi, pk, u, allowed_p)
         if changed and use_o:
-            braked, _ = _obstacle_apply(braked, nrm, allowed_o, True)
+            braked, _ = _obstacle_apply(braked, nrm, allowed_o, order_o, True)
         vel = braked
     return vel
 
@@ -340,6 +356,10 @@ def step_compiled(
         for i in range(n):
             for j in range(m):
                 allowed_o[b, i, j] = _envelope(d[b, i, j] - D_STOP, a_brake, dt)
+    order_o = np.zeros((nb, n, m), np.int64)
+    for b in range(nb):
+        for i in range(n):
+            order_o[b, i] = np.argsort(allowed_o[b, i], kind="mergesort")
     npair = n * (n - 1) // 2
     pi = np.zeros(npair, np.int64)
     pk = np.zeros(npair, np.int64)
@@ -362,7 +382,7 @@ def step_compiled(
             allowed_p[b, q] = _envelope(dist - sep - D_STOP, a_brake, dt)
     use_o = m > 0
     use_p = n > 1
-    v_cmd = _constrain(v_cmd, nrm, allowed_o, use_o, pi, pk, u, allowed_p, use_p)
+    v_cmd = _constrain(v_cmd, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p)
     v_old = v
     lim = a_max * dt
     dv = np.zeros((nb, n, 2))
@@ -380,7 +400,7 @@ def step_compiled(
             for i in range(n):
                 trial[b, i, 0] = v_old[b, i, 0] + alpha[b, i] * dv[b, i, 0]
                 trial[b, i, 1] = v_old[b, i, 1] + alpha[b, i] * dv[b, i, 1]
-        fixed = _constrain(trial, nrm, allowed_o, use_o, pi, pk, u, allowed_p, use_p)
+        fixed = _constrain(trial, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p)
         need_any = False
         for b in range(nb):
             for i in range(n):
@@ -407,7 +427,7 @@ def step_compiled(
         for i in range(n):
             trial[b, i, 0] = v_old[b, i, 0] + alpha[b, i] * dv[b, i, 0]
             trial[b, i, 1] = v_old[b, i, 1] + alpha[b, i] * dv[b, i, 1]
-    v_new = _constrain(trial, nrm, allowed_o, use_o, pi, pk, u, allowed_p, use_p).copy()
+    v_new = _constrain(trial, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p).copy()
     p_new = np.zeros((nb, n, 2))
     acc = np.zeros((nb, n, 2))
     for b in range(nb):

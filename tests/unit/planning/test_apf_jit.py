@@ -185,3 +185,27 @@ def test_the_runs_compared_exercise_the_braking_budget(monkeypatch) -> None:
     for seed in range(8):
         _run(False, seed)
     assert sum(braked) > 50, sum(braked)
+
+
+def test_the_runs_compared_exercise_several_obstacle_terms_at_once(monkeypatch) -> None:
+    """Some velocities of the compared runs exceed two or more obstacle terms' envelopes at
+    once (a building's walls and corners), so the nearest-first projection of the compiled
+    twin is held to the numpy one where its order matters."""
+    several = []
+    real = apf._obstacle_brake
+
+    def brake(d, nrm, cfg, dt):
+        apply_real = real(d, nrm, cfg, dt)
+        allowed = apf.envelope(d - apf.D_STOP, cfg.brake_fraction * cfg.a_max, dt)
+
+        def apply(v):
+            toward = -(v[..., None, :] * nrm).sum(axis=-1)
+            several.append(int(((toward > allowed).sum(axis=-1) >= 2).sum()))
+            return apply_real(v)
+
+        return apply
+
+    monkeypatch.setattr(apf, "_obstacle_brake", brake)
+    for seed in range(8):
+        _run(False, seed)
+    assert sum(several) > 20, sum(several)
