@@ -16,11 +16,19 @@ Pipeline (pure; no I/O):
    an obstacle's zone (or inside the braking envelope) and closes when every drone is back on
    its slot. Outside windows the APF's output *is* the slot (zero error, feed-forward velocity,
    no force), so the windowing is exact, not an approximation, and planning stays fast.
+   Where the flight would need more than ``ACCEL_SLACK·a_max`` (a drone stopping short at an
+   obstacle with another following it), the reference speed is capped around that stretch
+   and the route flown again (``SLOW_*``); only what still needs too much is refused.
 6. Spray on for drone i at a sample iff: its reference has reached a lane and not the next one,
    it is inside that lane's ``x'`` span, within the track tolerance of its own line, moving
    along the lane direction, and inside the sprayable region (field minus holes minus obstacle
-   footprints, each grown by the spray-off buffer). Pump-on runs shorter than ``min_spray_on``
-   are dropped (a pump cannot usefully pulse that fast).
+   footprints, each grown by the spray-off buffer), to within ``ON_EDGE`` = 5 cm: a line along
+   the field's edge is in the field, and its drone settling onto it from a few cm outside
+   sprays (the swath of such a line hangs half outside the field anyway; 5 cm is below a
+   field boundary's own accuracy). In the flush band's overlap the pump stays off where the
+   other band's lines over the swath are in the sprayable region, and sprays where one is
+   not. Pump-on runs shorter than ``min_spray_on`` are dropped (a pump cannot usefully pulse
+   that fast).
 """
 
 from __future__ import annotations
@@ -54,7 +62,7 @@ from gcs.planning.plan import (
 )
 
 ROUTE_DS = 0.25  # m between route samples
-ON_EDGE = 1e-4  # m: a drone centre this close to the sprayable region counts as in it
+ON_EDGE = 0.05  # m: a drone centre this close to the sprayable region counts as in it
 APF_STEP = 0.1  # s: the APF's integration step (windows are resampled onto the plan's dt)
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
@@ -72,6 +80,12 @@ REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for anoth
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
 FILL_OVERLAP = 0.3  # … and the most of it already sprayed
 ACCEL_SLACK = 1.1  # braking alone may ask a little more than a_max; beyond this a plan fails
+# Where the formation's flight would need more than that, the route is flown again with the
+# reference speed capped around the spot (from SLOW_BEFORE m before it to SLOW_AFTER m past
+# it), at SLOW_FACTOR of the spray speed, then SLOW_FACTOR² …, at most SLOW_RETRIES times.
+SLOW_FACTOR = 0.6
+SLOW_BEFORE, SLOW_AFTER = 30.0, 10.0  # m of route
+SLOW_RETRIES = 3
 YAW_RATE = math.radians(45.0)  # rad/s, PX4's MPC_YAWRAUTO_MAX default
 TAKEOFF_SPEED = 1.5  # m/s, PX4's MPC_TKO_SPEED default, for the predicted operation time
 LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
@@ -189,8 +203,11 @@ def resample_route(raw: np.ndarray, tag: np.ndarray, turns: int = 0) -> Route:
 PROFILE_SHARE = 0.65  # a_t, a_n ≤ 0.65·a_max: |a| ≤ 0.92·a_max, slack for κ's sampling
 
 
-def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
-    """Fastest speed along the route within v_max, a_t and a_n (both ≤ PROFILE_SHARE·a_max).
+def speed_profile(
+    route: Route, v_max: float, a_max: float, cap: np.ndarray | None = None
+) -> np.ndarray:
+    """Fastest speed along the route within v_max, a_t and a_n (both ≤ PROFILE_SHARE·a_max),
+    and within ``cap`` (per route sample) where given.
 
     Both limits are applied sample by sample, so where a lane meets a turn the two add up over
     one sample; the share keeps the sum under a_max.
@@ -201,6 +218,8 @@ def speed_profile(route: Route, v_max: float, a_max: float) -> np.ndarray:
     k = np.abs(route.curvature)
     k = np.max(np.stack([np.roll(k, r) for r in (-2, -1, 0, 1, 2)]), axis=0)
     lim = np.minimum(v_max, np.sqrt(a_part / np.maximum(k, 1e-9))) ** 2
+    if cap is not None:
+        lim = np.minimum(lim, cap**2)
     lim[0] = lim[-1] = 0.0
     ds = route.s[1] - route.s[0]
     i = np.arange(len(lim))
@@ -656,6 +675,34 @@ def fly_formation(
     return Flight(t=t, s=s, ref_xy=ref_xy, lane=lane, slots=slots, pos=pos, vel=vel, acc=acc)
 
 
+def fly_slowing_where_needed(
+    route: Route, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig, params: PlanParams
+) -> Flight:
+    """``fly_formation`` at the route's speed profile, slowed where the flight needs more
+    than a_max.
+
+    A drone working round an obstacle can stop short while the one behind it follows its
+    slot; keeping the separation then asks more braking than a_max (seen on 1 of 2,400
+    random fields: drones in file on a turn, a tree on the turn). A slower approach asks
+    less. So the reference speed is capped around each such spot (``SLOW_*``) and the
+    whole route flown again, the cap lowered each round; what still needs too much is left
+    to the plan's own check, which refuses it.
+    """
+    cap = np.full(len(route.s), np.inf)
+    v = speed_profile(route, params.speed, params.max_accel)
+    for attempt in range(SLOW_RETRIES + 1):
+        flight = fly_formation(route, v, slot_off, obs, cfg, params.dt)
+        over = (np.linalg.norm(flight.acc, axis=-1) > params.max_accel * ACCEL_SLACK).any(axis=1)
+        if not over.any() or attempt == SLOW_RETRIES:
+            return flight
+        near = np.zeros(len(route.s), bool)
+        for s_bad in np.unique(np.round(flight.s[over])):
+            near |= (route.s > s_bad - SLOW_BEFORE) & (route.s < s_bad + SLOW_AFTER)
+        cap[near] = np.minimum(cap[near], SLOW_FACTOR ** (attempt + 1) * params.speed)
+        v = speed_profile(route, params.speed, params.max_accel, cap)
+    return flight  # pragma: no cover - the loop returns
+
+
 def profile_at(
     times: np.ndarray, route: Route, v: np.ndarray, tau: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -694,7 +741,10 @@ def spray_flags(
     """(K, N) pump state by the rule in the module docstring.
 
     A drone whose swath lies (all but 10 % of a radius) inside a strip another band sprays
-    keeps its pump off there.
+    keeps its pump off there: where, at the drone's place along the lane, that band's lines
+    over its swath are in the sprayable region. Where one of them is not (the other band's
+    line leaves the field at a notch, or crosses an obstacle's or a hole's buffer) the drone
+    sprays: the strip between the edge and the other band's last line inside went dry.
     """
     k, n, _ = pos.shape
     if not lanes.lanes:
@@ -717,14 +767,20 @@ def spray_flags(
         & (x >= spans[j, 0][:, None] - 1e-6)
         & (x <= spans[j, 1][:, None] + 1e-6)
         & (np.abs(y - line) <= tolerance)
-        & (
-            np.minimum(line + radius, fresh[j, 1][:, None])
-            - np.maximum(line - radius, fresh[j, 0][:, None])
-            > 0.1 * radius
-        )
         & (vx_lane * direction[:, None] >= 0.9 * speed)
         & (speed > 0.2)
     )
+    fresh_ok = (
+        np.minimum(line + radius, fresh[j, 1][:, None])
+        - np.maximum(line - radius, fresh[j, 0][:, None])
+        > 0.1 * radius
+    )
+    stale = ok & ~fresh_ok
+    if stale.any():
+        fresh_ok[stale] = _other_band_misses(
+            np.nonzero(stale), x, line, fresh[j, 0], lanes, lateral, sprayable, radius
+        )
+    ok &= fresh_ok
     if ok.any():  # the region test only where the lane rule lets the pump on
         cand = np.nonzero(ok)
         pts = pos[cand]
@@ -738,6 +794,35 @@ def spray_flags(
             inside[out] = shapely.distance(sprayable, shapely.points(pts[out])) <= ON_EDGE
         ok[cand] = inside
     return ok
+
+
+def _other_band_misses(
+    idx: tuple[np.ndarray, np.ndarray],
+    x: np.ndarray,
+    line: np.ndarray,
+    fresh_lo: np.ndarray,
+    lanes: LanePlan,
+    lateral: np.ndarray,
+    sprayable: shapely.Geometry,
+    radius: float,
+) -> np.ndarray:
+    """For samples ``idx`` (sample, drone) whose swath lies in the strip another band sprays
+    (the band below ``fresh_lo``, the flush last band's overlap): whether, at the sample's
+    x', any of that band's lines whose swath overlaps this one is out of the sprayable
+    region, so that the strip is not sprayed unless this drone sprays it."""
+    ks, ds = idx
+    other_centre = fresh_lo[ks] - lanes.band_width / 2  # (S,)
+    mine = line[ks, ds]  # (S,)
+    others = other_centre[:, None] + lateral[None, :]  # (S, N)
+    overlap = 2 * radius - np.abs(others - mine[:, None]) > 0.1 * radius
+    pts = lanes.from_lane_frame(np.stack([np.broadcast_to(x[ks, ds][:, None], others.shape),
+                                          others], axis=-1))  # fmt: skip
+    flat = pts.reshape(-1, 2)
+    inside = shapely.contains_xy(sprayable, flat[:, 0], flat[:, 1])
+    if not inside.all():
+        out = np.nonzero(~inside)[0]
+        inside[out] = shapely.distance(sprayable, shapely.points(flat[out])) <= ON_EDGE
+    return (overlap & ~inside.reshape(others.shape)).any(axis=1)
 
 
 def fill_gaps(
@@ -983,8 +1068,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     if params.headland > 0:
         run_in = min(run_in, params.headland)  # a headland means: stay inside the field
     route = trim_route(build_route(lanes, run_in), slot_off, obs, cfg)
-    v = speed_profile(route, params.speed, params.max_accel)
-    flight = fly_formation(route, v, slot_off, obs, cfg, params.dt)
+    flight = fly_slowing_where_needed(route, slot_off, obs, cfg, params)
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
     tol = params.spray_track_tolerance or params.spray_radius / 2
@@ -1302,20 +1386,36 @@ def _place(
     """Start steps for each drone's extension (after the main passes) that keep every pair
     ``need`` m apart: the longest first, each delayed (hovering at its end) by the fewest
     steps that clear the ones already placed; drones without one hover at their ends.
-    None if some extension finds no delay within ``max_delay``."""
+
+    A drone that finds no delay within ``max_delay`` is often in the way of one placed
+    before it while it hovers, waiting (no delay helps then): it is moved to the front of
+    the order and all are placed again, once per drone at most. None if that fails too."""
+    order = sorted((i for i in range(len(ext)) if len(ext[i].pos)), key=lambda i: -len(ext[i].pos))
+    tried: set[tuple[int, ...]] = set()
+    while tuple(order) not in tried:
+        tried.add(tuple(order))
+        placed = _place_in_order(ext, ends, need, max_delay, order)
+        if not isinstance(placed, int):
+            return placed
+        order = [placed, *(i for i in order if i != placed)]
+    return None
+
+
+def _place_in_order(
+    ext: list[refly.Extension], ends: np.ndarray, need: float, max_delay: int, order: list[int]
+) -> tuple[np.ndarray, int] | int:
+    """``_place`` for one order of the drones with legs: the starts and the last step, or
+    the drone that found no delay."""
     n = len(ext)
     horizon = max(len(e.pos) for e in ext) * n + max_delay + 1
     track = np.repeat(ends[None], horizon, axis=0)  # (H, N, 2): hover until placed
     starts = np.zeros(n, int)
-    order = sorted(range(n), key=lambda i: -len(ext[i].pos))
     # Each pair is checked once, when the later of the two is placed, on both whole tracks
     # (a drone's hover before its delayed start included); drones without legs just hover.
     placed = [i for i in range(n) if not len(ext[i].pos)]
     last = 0
     for i in order:
         e = ext[i]
-        if not len(e.pos):
-            continue
         m = len(e.pos)
         for d in range(0, max_delay + 1, 10):
             cand = np.repeat(ends[i][None], horizon, axis=0)
@@ -1329,7 +1429,7 @@ def _place(
                 last = max(last, d + m)
                 break
         else:
-            return None
+            return i
     return starts, max(last, 1)
 
 

@@ -11,9 +11,11 @@ from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon, box
 
+from gcs.planning import planner as planner_module
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.planner import (
+    ON_EDGE,
     PlanningError,
     effective_apf,
     plan_field,
@@ -56,11 +58,12 @@ def check_invariants(field: Field, plan: Plan) -> None:
         assert dist[:, iu[0], iu[1]].min() >= apf.separation - 0.05
     region = sprayable_region(field, 0.0)
     for t in trajs:
-        # Sprayed samples lie inside the sprayable part of the field (to the plan's 0.1 mm
-        # rounding: a drone line may run along the boundary).
+        # Sprayed samples lie inside the sprayable part of the field, to within ON_EDGE (a
+        # drone line may run along the boundary, and its drone settle onto it from outside)
+        # and the plan's 0.1 mm rounding.
         on = t.position[t.spray, :2]
         if len(on):
-            assert shapely.contains_xy(region.buffer(1e-3), on[:, 0], on[:, 1]).all()
+            assert shapely.contains_xy(region.buffer(ON_EDGE + 1e-3), on[:, 0], on[:, 1]).all()
         # Within v_max, and a_max but where braking alone needs more (rare, ≤ 10 %).
         speed = np.linalg.norm(t.velocity, axis=1)
         assert speed.max() <= params.v_max + 1e-3
@@ -100,7 +103,8 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
 
     What a lane is to spray: the swath along each of its drone lines wherever that line is
     in the sprayable region (the pump's rule: the drone's centre in the field, off over
-    obstacles and holes), less one sample step at each end of each piece (the pump switches
+    obstacles and holes; a piece shorter than the pump's shortest run is not sprayed),
+    less one sample step at each end of each piece (the pump switches
     on the sample grid, so a swath ends within ``speed·dt`` of the boundary it crosses). The
     corner a flat swath cannot reach where a lane meets an oblique edge is not the lane's.
     "Away" is 20 m beyond the grown surface of every obstacle: the detour and the rejoin of
@@ -111,6 +115,7 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
     params = plan.params
     r = params.spray_radius
     step = params.speed * params.dt
+    shortest = params.speed * params.min_spray_on  # a shorter piece keeps its pump off
     region = sprayable_region(field, params.spray_off_buffer, r, params.wind_from_deg)
     offsets = [d.offset[1] for d in plan.drones]
     reach = []
@@ -122,7 +127,7 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
             far = 1e4 * u  # the whole line: its lane's turns may lie outside the field
             cut = shapely.LineString([a + o * n - far, b + o * n + far]).intersection(region)
             for g in getattr(cut, "geoms", [cut]):
-                if isinstance(g, shapely.LineString) and g.length > 2 * step:
+                if isinstance(g, shapely.LineString) and g.length > max(2 * step, shortest):
                     inner = shapely.ops.substring(g, step, g.length - step)
                     reach.append(inner.buffer(r, cap_style="flat"))
     capsules = []
@@ -270,8 +275,9 @@ def fields(draw) -> Field:
 def test_random_fields_give_safe_plans(field: Field, drones: int) -> None:
     plan = plan_field(field, PlanParams(drones=drones))
     check_invariants(field, plan)
-    # 2,400 random fields of this generator (8 seeds × 300): lowest 0.953, 1 % quantile
-    # 0.983, median 1.0; what is left is drones rejoining their lines late after a detour.
+    # 7,200 random fields of this generator (24 seeds × 300): no failure; lowest 0.953,
+    # each seed's 1 % quantile ≥ 0.983, median 1.0; what is left is drones rejoining their
+    # lines late after a detour.
     assert coverage_of_lanes(field, plan) > 0.93
 
 
@@ -284,6 +290,84 @@ def test_an_obstacle_dead_on_the_leaders_lane_needs_the_loop_force() -> None:
     stuck = PlanParams(apf=PlanParams().apf.model_copy(update={"mu": 0.0}))
     with pytest.raises(PlanningError, match="stuck"):
         plan_field(field, stuck)
+
+
+# Fields the random-field sweep (the generator above, 7,200 examples) found; their
+# coordinates as drawn, so that the flight is the one that failed.
+
+
+def test_a_barn_near_a_turn_does_not_hold_a_drone_by_its_walls_adding_up() -> None:
+    """Five drones turn at a triangle's corner; drone 3's goal lies behind a barn. Each wall
+    and corner of the barn is a braking-envelope term; their corrections added up cancelled
+    the drone's whole command 2.9 m from the barn, outside the loop force's reach, and it
+    stood there ("stuck"). Met nearest first, the walls behind the first are already met."""
+    outline = Polygon([(-1.1146774134044588, 52.12782005020348),
+                       (59.98628702691379, 1.2827192696433638), (0.0, 0.0)])  # fmt: skip
+    pond = shapely.Point(19.62386987116978, 17.803513106615615).buffer(4.045079888252584)
+    barn = PolygonObstacle(box(16.164, 0.93, 23.571, 6.756), 6.0, "building")
+    field = Field(boundary=outline.difference(pond), obstacles=(barn,), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(drones=5))
+    check_invariants(field, plan)
+    assert coverage_of_lanes(field, plan) > 0.99
+
+
+def test_drones_in_file_behind_one_stopping_at_a_tree_are_slowed(monkeypatch) -> None:
+    """Seven drones in file on a turn, a tree on it: drone 2 stops in front of the tree and
+    drone 4, following its slot, closes on it; keeping the separation then needs 2.29 m/s².
+    The planner flies that stretch again, slower, rather than refuse the plan."""
+    outline = Polygon([(120.0, 60.831923502403214), (120.0, 0.0), (0.0, 0.0),
+                       (0.0, 60.831923502403214), (42.0, 60.831923502403214),
+                       (42.0, 24.332769400961286), (78.0, 24.332769400961286),
+                       (78.0, 60.831923502403214)])  # fmt: skip
+    trees = (
+        CircleObstacle((0.001, 38.81098712478313), 2.7142460916481768, 8.0, "tree"),
+        CircleObstacle((3.3, 0.0), 3.248883299167418, 8.0, "tree"),
+    )
+    field = Field(boundary=outline, obstacles=trees, origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(drones=7))
+    check_invariants(field, plan)
+    assert coverage_of_lanes(field, plan) > 0.99
+    monkeypatch.setattr(planner_module, "SLOW_RETRIES", 0)
+    with pytest.raises(PlanningError, match="would need"):
+        plan_field(field, PlanParams(drones=7))
+
+
+def test_a_drone_settling_onto_its_line_along_the_edge_sprays() -> None:
+    """One drone; lane 5 runs along the L's inner edge. After the tree's detour the drone
+    comes out of the turn a few cm outside the field and settles onto its line; with the
+    region test at 0.1 mm its pump stayed off for the lane's first 8 m."""
+    outline = Polygon([(-30.807953556643604, 25.5121539202728), (0.0, 0.0),
+                       (-19.1341154402046, -23.1059651674827),
+                       (-34.5380922185264, -10.3498882073463),
+                       (-25.92774027043433, 0.04779611802091388),
+                       (-41.33171704875613, 12.803873078157315)])  # fmt: skip
+    tree = CircleObstacle((-17.739434365147876, 0.0), 1.3, 8.0, "tree")
+    field = Field(boundary=outline, obstacles=(tree,), origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(drones=1))
+    check_invariants(field, plan)
+    assert coverage_of_lanes(field, plan) > 0.99
+
+
+def test_the_flush_band_sprays_where_the_other_bands_line_leaves_the_field() -> None:
+    """Eight drones, two bands over an L 40 m wide: the second band is laid flush with the
+    far edge and keeps off the lines the first band sprays. Beside the notch (x > 20,
+    y > 28.5) the first band's line at x = 20.5 is out of the field, so the flush band's line
+    at 19.5 must spray the strip between 19 and the edge; it did not, and it went dry."""
+    outline = Polygon([(0, 0), (0, 51.86), (20, 51.86), (20, 28.52), (40, 28.52), (40, 0)])
+    field = Field(boundary=outline, origin=(8.5, 47.4))
+    plan = plan_field(field, PlanParams(drones=8))
+    check_invariants(field, plan)
+    r = plan.params.spray_radius
+    capsules = []
+    for t in plan.trajectories():
+        xy, on = t.position[:, :2], t.spray
+        edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
+        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
+            if b - a >= 2:
+                capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
+    strip = box(19.0, 30.0, 20.0, 50.0)
+    assert strip.intersection(shapely.union_all(capsules)).area > 0.99 * strip.area
+    assert coverage_of_lanes(field, plan) > 0.999
 
 
 def test_refly_legs_reach_between_the_close_obstacles() -> None:

@@ -120,6 +120,18 @@ def test_a_transit_walled_off_on_the_coarse_grid_tries_the_fine_one(monkeypatch)
     assert shapely.LineString(path).distance(Point(10, 5)) >= 2.0 + 1.5 - 0.005
 
 
+def _closest_approach(
+    ext: list[refly.Extension], ends: np.ndarray, starts: np.ndarray, extra: int
+) -> float:
+    """The two drones' closest approach when each hovers at its end, flies its extension
+    from its start step, and hovers at the extension's last point."""
+    tracks = [np.repeat(ends[i][None], extra + 1, axis=0) for i in range(2)]
+    for tr, e, d in zip(tracks, ext, starts, strict=True):
+        tr[d : d + len(e.pos)] = e.pos
+        tr[d + len(e.pos) :] = e.pos[-1]
+    return float(np.linalg.norm(tracks[0] - tracks[1], axis=1).min())
+
+
 def test_placement_delays_a_drone_that_would_cross_another() -> None:
     # Drone 1 (the longer extension, placed first) leaves (0, 3) eastward; drone 0 goes north
     # through (0, 3): it must wait until drone 1 is clear of its path.
@@ -136,17 +148,31 @@ def test_placement_delays_a_drone_that_would_cross_another() -> None:
     assert placed is not None
     starts, extra = placed
     assert starts[1] == 0 and starts[0] > 0  # drone 0 waited
-    h = extra + 1
-    tracks = [np.repeat(ends[i][None], h, axis=0) for i in range(2)]
-    for tr, e, d in zip(tracks, (north, east), starts, strict=True):
-        tr[d : d + len(e.pos)] = e.pos
-        tr[d + len(e.pos) :] = e.pos[-1]
-    assert np.linalg.norm(tracks[0] - tracks[1], axis=1).min() >= 1.5
+    assert _closest_approach([north, east], ends, starts, extra) >= 1.5
     # nothing can make it: drone 0 would end where drone 1 hovers
     onto = refly.Extension(np.full((5, 2), [0.0, 3.0]), np.zeros((5, 2)), np.zeros((5, 2)),
                            np.zeros(5, bool))  # fmt: skip
     hover = refly.Extension(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, bool))
     assert _place([onto, hover], ends, 1.5, 20) is None
+
+
+def test_placement_sends_first_a_drone_whose_wait_is_in_the_way() -> None:
+    """Drone 0 (the longer extension, placed first) flies east past drone 1's start at (3, 1);
+    drone 1's leg goes south across drone 0's path. Starting at once, drone 1 meets drone 0
+    on the crossing; waiting, it hovers 1 m from drone 0's path as drone 0 goes by: no delay
+    of drone 1 works. Drone 1 goes first and drone 0 waits (the many-obstacles field lost
+    its shared re-fly this way and flew every leg with one drone, 900 s longer)."""
+    ends = np.array([[0.0, 0.0], [3.0, 1.0]])
+    k0, k1 = np.arange(1, 101), np.arange(1, 61)
+    east = refly.Extension(np.column_stack([0.3 * k0, 0.0 * k0]), np.zeros((100, 2)),
+                           np.zeros((100, 2)), np.zeros(100, bool))  # fmt: skip
+    south = refly.Extension(np.column_stack([3.0 + 0.0 * k1, 1.0 - 0.1 * k1]), np.zeros((60, 2)),
+                            np.zeros((60, 2)), np.zeros(60, bool))  # fmt: skip
+    placed = _place([east, south], ends, 1.5, 200)
+    assert placed is not None
+    starts, extra = placed
+    assert starts[1] == 0 and starts[0] > 0
+    assert _closest_approach([east, south], ends, starts, extra) >= 1.5
 
 
 def test_a_contour_leg_circles_the_obstacle_at_the_offset() -> None:
