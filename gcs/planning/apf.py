@@ -19,6 +19,16 @@ polygon minus ``c``). From the paper's potential
 The paper's printed ``b(1/ρ0 − 1/l)`` has the wrong sign and units; we derive from U (DESIGN
 §4). ``d`` is clamped below at ``d_min`` so the force stays finite in floating point.
 
+Repulsion (and loop force) from a circle act only on a drone the circle stands in the way
+of: where the straight way from the drone to its goal, or the goal's own travel over the
+next ``LOOK_AHEAD`` s, passes inside the grown circle (``Obstacles.threatened``). This is
+ours, not the paper's: the paper's drones fly their own paths, but a formation sprays
+neighbouring lanes, and the neighbour whose line clears a tree's grown surface by 0.5 m was
+pushed 0.6 m off it by the paper's repulsion, over-spraying one side and leaving a gap on
+the other (the clearance already is the safety margin, and the braking envelope below still
+limits every drone's speed toward every obstacle). A polygon's walls repel every drone in
+reach. ``repel_all`` restores the paper's reading.
+
 Loop force (paper's three-vector product read as a tangential force, DESIGN §4), active only
 inside the obstacle's zone ``d < ρ0``::
 
@@ -106,6 +116,7 @@ class ApfConfig:
     brake_fraction: float = 0.8
     ambiguity: float = 0.02  # rad
     use_loop: bool = True
+    repel_all: bool = False  # the paper's reading: every drone in a zone is repelled
 
 
 @dataclass(frozen=True)
@@ -170,6 +181,21 @@ class Obstacles:
         """Per force term (M,): the obstacle it belongs to (a polygon's edges share one)."""
         return self._term_obstacle
 
+    def threatened(self, p: np.ndarray, goal: np.ndarray, goal_velocity: np.ndarray) -> np.ndarray:
+        """(…, M): whether each term stands in a drone's way: for a circle, whether the
+        straight way from ``p`` to the goal, or the goal's own travel over ``LOOK_AHEAD`` s,
+        passes inside the grown circle; a polygon's walls always do (their repulsion is not
+        gated)."""
+        out = np.ones((*p.shape[:-1], self.count), bool)
+        k = len(self.radii)
+        if k:
+            c = self.centers
+            a, g = p[..., None, :], goal[..., None, :]
+            ahead = g + goal_velocity[..., None, :] * LOOK_AHEAD
+            near = np.minimum(_segment_distance(c, a, g), _segment_distance(c, g, ahead))
+            out[..., :k] = near < self.radii
+        return out
+
     @property
     def count(self) -> int:
         """Number of force terms: circles plus polygon edges."""
@@ -214,6 +240,15 @@ class Obstacles:
             np.concatenate(ns, 1).reshape(*lead, m, 2),
             np.concatenate(cs, 1).reshape(*lead, m, 2),
         )
+
+
+def _segment_distance(c: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``c`` to the segments ``a``–``b`` (broadcast over the last axis
+    but one)."""
+    ab = b - a
+    t = np.clip(((c - a) * ab).sum(axis=-1) / np.maximum((ab * ab).sum(axis=-1), 1e-12), 0.0, 1.0)
+    q = a + t[..., None] * ab
+    return np.sqrt(((c - q) ** 2).sum(axis=-1))
 
 
 def perp(v: np.ndarray) -> np.ndarray:
@@ -331,6 +366,10 @@ def step(
         in_zone = d < cfg.rho0
         if in_zone.any():
             mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
+            threat = None
+            if not cfg.repel_all:
+                threat = obstacles.threatened(p, goal, goal_velocity)
+                mag = np.where(threat, mag, 0.0)
             f_po = mag[..., None] * nrm
             f_push = f_push + f_po.sum(axis=2)
             if cfg.use_loop and cfg.mu > 0:
@@ -345,6 +384,8 @@ def step(
                 # is released to its goal instead of being carried round a second time.
                 into = (nrm * f_pt[:, :, None, :]).sum(axis=-1) < 0
                 active = in_zone & (state.side != 0) & into
+                if threat is not None:
+                    active &= threat
                 tangent = perp(nrm) * state.side[..., None]
                 f_push = f_push + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(2)
         else:

@@ -188,6 +188,28 @@ def _distances(p, centers, radii, edges, owner, centroids, poly_clearance):
 
 
 @njit(cache=True)
+def _segment_distance(cx, cy, ax, ay, bx, by):
+    abx, aby = bx - ax, by - ay
+    t = ((cx - ax) * abx + (cy - ay) * aby) / max(abx * abx + aby * aby, 1e-12)
+    t = min(max(t, 0.0), 1.0)
+    qx, qy = ax + t * abx - cx, ay + t * aby - cy
+    return math.sqrt(qx * qx + qy * qy)
+
+
+@njit(cache=True)
+def _threatened(p, goal, gvel, centers, radii, b, i, j):
+    """``Obstacles.threatened`` for circle ``j``: the way to the goal or the goal's travel
+    over LOOK_AHEAD s passes inside the grown circle."""
+    cx, cy = centers[j, 0], centers[j, 1]
+    gx, gy = goal[b, i, 0], goal[b, i, 1]
+    to_goal = _segment_distance(cx, cy, p[b, i, 0], p[b, i, 1], gx, gy)
+    ahead = _segment_distance(
+        cx, cy, gx, gy, gx + gvel[b, i, 0] * LOOK_AHEAD, gy + gvel[b, i, 1] * LOOK_AHEAD
+    )
+    return min(to_goal, ahead) < radii[j]
+
+
+@njit(cache=True)
 def step_compiled(
     p,
     v,
@@ -216,7 +238,7 @@ def step_compiled(
         cfg[6],
     )
     sep, sep_rho, b_sep, gain, v_max, a_max = cfg[7], cfg[8], cfg[9], cfg[10], cfg[11], cfg[12]
-    brake_fraction, ambiguity = cfg[13], cfg[14]
+    brake_fraction, ambiguity, repel_all = cfg[13], cfg[14], cfg[15] > 0.5
     nb, n = p.shape[0], p.shape[1]
     d, nrm, cen = _distances(p, centers, radii, edges, owner, centroids, poly_clearance)
     m = d.shape[2]
@@ -267,12 +289,21 @@ def step_compiled(
                                 else:
                                     own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
                                     side[b, i, j] = own0
+            threat = np.ones((nb, n, m), np.bool_)
+            if not repel_all:
+                for b in range(nb):
+                    for i in range(n):
+                        for j in range(nc):
+                            if d[b, i, j] < rho0:
+                                threat[b, i, j] = _threatened(
+                                    p, goal, gvel, centers, radii, b, i, j
+                                )
             for b in range(nb):
                 for i in range(n):
                     fx = 0.0
                     fy = 0.0
                     for j in range(m):
-                        if d[b, i, j] < rho0:
+                        if d[b, i, j] < rho0 and threat[b, i, j]:
                             dc = max(d[b, i, j], D_MIN)
                             mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
                             fx += mag * nrm[b, i, j, 0]
@@ -286,7 +317,7 @@ def step_compiled(
                         ly = 0.0
                         for j in range(m):
                             mag = 0.0
-                            if d[b, i, j] < rho0:
+                            if d[b, i, j] < rho0 and threat[b, i, j]:
                                 dc = max(d[b, i, j], D_MIN)
                                 mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
                             nx, ny = nrm[b, i, j, 0], nrm[b, i, j, 1]
@@ -296,7 +327,7 @@ def step_compiled(
                             loop_mag = mu * max(proj, loop_floor * ptn)
                             into = (nx * ptx + ny * pty) < 0
                             s = side[b, i, j]
-                            if d[b, i, j] < rho0 and s != 0 and into:
+                            if d[b, i, j] < rho0 and s != 0 and into and threat[b, i, j]:
                                 lx += loop_mag * (-ny * s)
                                 ly += loop_mag * (nx * s)
                         f_push[b, i, 0] += lx
@@ -495,7 +526,7 @@ def pack(cfg) -> np.ndarray:
         [
             cfg.a1, cfg.a2, cfg.formation_radius, cfg.b, cfg.rho0, cfg.mu, cfg.loop_floor,
             cfg.separation, cfg.separation_rho, cfg.b_sep, cfg.gain, cfg.v_max, cfg.a_max,
-            cfg.brake_fraction, cfg.ambiguity,
+            cfg.brake_fraction, cfg.ambiguity, float(cfg.repel_all),
         ],
         float,
     )  # fmt: skip

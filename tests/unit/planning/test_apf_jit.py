@@ -25,7 +25,8 @@ def _run(jit: bool, seed: int, steps: int = 120) -> list[tuple[np.ndarray, ...]]
         polygons=polygons,
         poly_clearance=1.2 if polygons else 0.0,
     )
-    cfg = ApfConfig(mu=1.5 if seed % 3 else 0.0)  # every third run without the loop
+    # every third run without the loop; every fourth with the paper's ungated repulsion
+    cfg = ApfConfig(mu=1.5 if seed % 3 else 0.0, repel_all=seed % 4 == 3)
     # formations heading across the obstacles, some drones nearly on top of each other
     p0 = rng.uniform(-5, 5, (b, n, 2)) + np.array([0.0, 15.0])
     p0[:, 1] = p0[:, 0] + rng.normal(0, 0.3, (b, 2))
@@ -209,3 +210,22 @@ def test_the_runs_compared_exercise_several_obstacle_terms_at_once(monkeypatch) 
     for seed in range(8):
         _run(False, seed)
     assert sum(several) > 20, sum(several)
+
+
+def test_the_runs_compared_exercise_the_repulsion_gate(monkeypatch) -> None:
+    """Drones of the compared runs sit in a tree's zone both with the tree in their way
+    and clear of it, so the compiled gate is held to ``Obstacles.threatened``."""
+    seen = {True: 0, False: 0}
+    real = Obstacles.threatened
+
+    def threatened(self, p, goal, goal_velocity):
+        out = real(self, p, goal, goal_velocity)
+        in_zone = self.distances(p)[0] < ApfConfig().rho0
+        seen[True] += int((out & in_zone).sum())
+        seen[False] += int((~out & in_zone).sum())
+        return out
+
+    monkeypatch.setattr(Obstacles, "threatened", threatened)
+    for seed in range(8):
+        _run(False, seed)
+    assert seen[True] > 50 and seen[False] > 50, seen

@@ -311,10 +311,11 @@ def test_a_barn_near_a_turn_does_not_hold_a_drone_by_its_walls_adding_up() -> No
     assert coverage_of_lanes(field, plan) > 0.99
 
 
-def test_drones_in_file_behind_one_stopping_at_a_tree_are_slowed(monkeypatch) -> None:
-    """Seven drones in file on a turn, a tree on it: drone 2 stops in front of the tree and
-    drone 4, following its slot, closes on it; keeping the separation then needs 2.29 m/s².
-    The planner flies that stretch again, slower, rather than refuse the plan."""
+def test_drones_in_file_on_a_turn_past_a_tree_keep_within_a_max() -> None:
+    """Seven drones in file on a turn, a tree on it: drone 2 stopped in front of the tree and
+    drone 4, following its slot, closed on it; keeping the separation then needed 2.29 m/s²
+    and the plan was refused. (Now the stretch would be flown again slower; with the
+    repulsion gated to the drones the tree stands in the way of, it no longer comes to it.)"""
     outline = Polygon([(120.0, 60.831923502403214), (120.0, 0.0), (0.0, 0.0),
                        (0.0, 60.831923502403214), (42.0, 60.831923502403214),
                        (42.0, 24.332769400961286), (78.0, 24.332769400961286),
@@ -327,9 +328,34 @@ def test_drones_in_file_behind_one_stopping_at_a_tree_are_slowed(monkeypatch) ->
     plan = plan_field(field, PlanParams(drones=7))
     check_invariants(field, plan)
     assert coverage_of_lanes(field, plan) > 0.99
-    monkeypatch.setattr(planner_module, "SLOW_RETRIES", 0)
-    with pytest.raises(PlanningError, match="would need"):
-        plan_field(field, PlanParams(drones=7))
+
+
+def test_a_stretch_needing_more_than_a_max_is_flown_again_slower(monkeypatch) -> None:
+    """The mechanism on its own: a flight that needs 5 m/s² wherever the reference passes
+    s = 50 m faster than 2 m/s is flown again with the speed capped there (0.6 × 5 = 3 m/s,
+    then 1.8 m/s), and only there."""
+    route = planner_module.resample_route(np.array([[0.0, 0.0], [200.0, 0.0]]), np.zeros(2))
+    params = PlanParams(drones=1)
+    profiles = []
+
+    def flight_needing_less_speed(route, v, slot_off, obs, cfg, dt):
+        profiles.append(v)
+        acc = np.zeros((len(route.s), 1, 2))
+        acc[(np.abs(route.s - 50.0) < 5.0) & (v > 2.0), 0, 1] = 5.0
+        xy = route.xy[:, None, :]
+        return planner_module.Flight(
+            t=route.s / 5.0, s=route.s, ref_xy=route.xy, lane=route.lane, slots=xy, pos=xy,
+            vel=np.zeros_like(xy), acc=acc,
+        )  # fmt: skip
+
+    monkeypatch.setattr(planner_module, "fly_formation", flight_needing_less_speed)
+    flight = planner_module.fly_slowing_where_needed(route, np.zeros((1, 2)), None, None, params)
+    assert np.abs(flight.acc).max() == 0.0
+    assert len(profiles) == 3  # as planned, at 3 m/s there, at 1.8 m/s there
+    near = np.abs(route.s - 50.0) < 5.0
+    assert profiles[-1][near].max() <= 0.6**2 * params.speed + 1e-9
+    far = (route.s < 5.0) | (route.s > 80.0)  # beyond the braking into and out of the cap
+    np.testing.assert_array_equal(profiles[-1][far], profiles[0][far])
 
 
 def test_a_drone_settling_onto_its_line_along_the_edge_sprays() -> None:
