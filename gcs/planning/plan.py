@@ -79,7 +79,10 @@ class PlanParams(BaseModel):
         0.5, ge=0, description="pump off this far beyond obstacle and hole footprints [m]"
     )
     spray_track_tolerance: float | None = Field(
-        None, gt=0, description="pump off beyond this cross-track error [m]; default r/2"
+        None,
+        gt=0,
+        description="pump off beyond this cross-track error [m]; default r/2, 0.3·r with "
+        "gap re-fly (a clean gap is re-flown on the line, a sliver is not)",
     )
     min_spray_on: float = Field(0.5, ge=0, description="shortest pump-on interval [s]")
     fill_gaps: bool = Field(

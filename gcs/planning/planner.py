@@ -75,6 +75,14 @@ REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the AP
 # the same. Measured over 0.5-0.9 on the four example fields (paper, e2e, many-obstacles, L):
 # 0.7 lowered missed + over-sprayed on each (paper 2.31 -> 2.15 %, e2e 2.55 -> 2.30 %).
 REFLY_GAIN = 0.7
+# With gap re-fly the pump keeps off while a drone is more than this share of the spray
+# radius off its line (r/2 without): a detour then leaves a clean gap the full swath wide,
+# which a re-fly leg on the same line sprays once; a drone spraying 1 m off its line leaves
+# a 1 m sliver on one side that no leg can spray without over-spraying four more, and
+# over-sprays 1 m of its neighbour's strip on the other. Measured on the four example fields
+# (0.1-0.5 of r): missed + over on the e2e field 1.71 -> 1.46 % (0.2·r: 1.42 %, but its
+# missed rises), many-obstacles 3.10 -> 3.00 %, paper 2.12 -> 2.13 %, L 1.16 -> 1.16 %.
+REFLY_TRACK_SHARE = 0.3
 REFLY_CONTOUR_OFFSET = 0.05  # m: contour legs run this far outside the straight legs' keep-off
 REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for another to pass
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
@@ -1071,7 +1079,9 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     flight = fly_slowing_where_needed(route, slot_off, obs, cfg, params)
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
-    tol = params.spray_track_tolerance or params.spray_radius / 2
+    tol = params.spray_track_tolerance or params.spray_radius * (
+        REFLY_TRACK_SHARE if params.refly_gaps else 0.5
+    )
     sprayable = sprayable_region(
         field, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
     )

@@ -396,6 +396,22 @@ def test_the_flush_band_sprays_where_the_other_bands_line_leaves_the_field() -> 
     assert coverage_of_lanes(field, plan) > 0.999
 
 
+def test_the_e2e_field_with_re_fly_is_planned_within_one_percent() -> None:
+    """The field the flown end-to-end test sprays (#8 asks ≤ 1 % missed and over-sprayed):
+    the plan's own prediction leaves margin for the flight. Neighbours keep their lines past
+    the tree (the repulsion gate) and a detouring drone's pump keeps off beyond 0.3·r, so
+    its gap is re-flown whole; with the pump on to r/2 it over-sprayed 0.85 %."""
+    field = Field(boundary=box(0, 5, 40, 35), origin=(8.5, 47.4),
+                  obstacles=(CircleObstacle((22.0, 19.0), 1.5, 8.0, "tree"),))  # fmt: skip
+    kw = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
+    plan = predict_coverage(field, plan_field(field, PlanParams(**kw)))
+    check_invariants(field, plan)
+    m = plan.metrics
+    assert m.predicted_missed_pct < 0.9 and m.predicted_over_sprayed_pct < 0.8, m
+    loose = predict_coverage(field, plan_field(field, PlanParams(**kw, spray_track_tolerance=1.25)))
+    assert loose.metrics.predicted_over_sprayed_pct > m.predicted_over_sprayed_pct + 0.1
+
+
 def test_refly_legs_reach_between_the_close_obstacles() -> None:
     """On the many-obstacles field a re-fly transit starts between two obstacles close
     together, where every 0.5 m A* cell counts as occupied: the finer grid finds the way
