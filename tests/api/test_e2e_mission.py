@@ -3,17 +3,19 @@ tree, planned with gap re-fly, flown through the live service; all land, the as-
 coverage is within bounds, no vehicle entered the tree's clearance, separation held, and the
 report and the tlog are written.
 
-The bounds are what the system achieves today, not the goal: the issue asks for ≤ 1 % missed
-and over-sprayed; the plan predicts 1.2 % and 1.2 %, and three flown runs gave 1.10–1.23 %
-missed, 1.38–1.76 % over-sprayed (corners the re-fly legs cannot reach beside the tree,
-re-fly swaths over the detours' partial coverage, the flown tracking error). The plan holds
-20 l/ha with the pump scaled to ground speed; the dose is checked too. The service maps every
-position report (not a 10 Hz poll of the latest), so these are the vehicles' own tracks.
+The issue asks for ≤ 1 % missed and over-sprayed. The plan predicts 0.81 % and 0.69 % (the
+service's 0.1 m map); seven flown runs gave 0.82–0.93 % missed and 0.83–1.15 % over-sprayed
+(six of seven ≤ 1 %): the re-fly leg beside the tree over the rejoining drone's swath, its
+pump switching a little late or early, and the flown tracking error. The bounds (1.5 %)
+leave room for a slower machine; the ≤ 1 % itself is not yet held in every run. The plan
+holds 20 l/ha with the pump scaled to ground speed; the dose is checked too. The service maps
+every position report (not a 10 Hz poll of the latest), so these are the vehicles' own
+tracks.
 
 The simulator runs in its own process (``live_gcs``'s default), at 2× real time. In the test's
 process it shared the GIL with the service: at 3× the stream ticks came late by p99 18–40 ms,
 and the dose within ±10 % scattered between 78 and 90 % (73 % in CI). In its own process the
-ticks are late by p99 3.6–4.7 ms, and three runs gave 84.8–89.1 % within ±10 %. At 3× it
+ticks are late by p99 3.6–4.7 ms, and seven runs gave 80.7–90.0 % within ±10 %. At 3× it
 still scattered (83.4–92.1 %, three runs, mapped at 10 Hz): the pump follows the reported
 ground speed, one report per 0.1 s of wall time, 0.3 s of mission time at 3×."""
 
@@ -74,8 +76,8 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
 
     report = gcs.get(f"/missions/{mission['id']}/report")
     assert report["final"] and report["sprayable_m2"] > 1100
-    assert report["missed_pct"] <= 3.0, report["missed_pct"]
-    assert report["over_sprayed_pct"] <= 3.0, report["over_sprayed_pct"]
+    assert report["missed_pct"] <= 1.5, report["missed_pct"]
+    assert report["over_sprayed_pct"] <= 1.5, report["over_sprayed_pct"]
     assert 0 < report["deviation"]["max_m"] < 1.5
     assert 60 < report["operation_time_s"] < 400
     assert report["paper"]["missed_pct"] == 0.34
@@ -84,7 +86,7 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     # lag of the speed the pump follows), and the mean on target.
     dose = report["dose"]
     assert dose["target_l_ha"] == 20.0 and abs(dose["mean_l_ha"] - 20.0) < 2.0, dose
-    # Measured in its own process at 2×: 84.8–89.1 % (three local runs)
+    # Measured in its own process at 2×: 80.7–90.0 % (seven local runs)
     assert dose["within_10pct"] > 78.0, dose
     r_png = gcs.http.get(f"/api/v1/missions/{mission['id']}/dose.png")
     assert r_png.status_code == 200 and r_png.content[:4] == b"\x89PNG"
