@@ -61,7 +61,7 @@ forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/
 rather than orbiting it. Three safety layers of ours keep the output flyable: the speed toward
 any obstacle is limited to the discrete braking envelope of ``d − d_stop``
 (``u = −a·dt + √((a·dt)² + 2a·gap)``, so a drone at the envelope is still inside it after the
-step; the terms are met one after another, nearest first, a few rounds), the closing speed
+step; the terms are met one after another, nearest first, until all are), the closing speed
 of every pair of drones likewise, and the velocity changes by at most ``a_max·dt`` per step
 with the envelopes served first from that budget; within it, a change that brakes the
 drone's speed across its goal's direction of travel is served before the change along it
@@ -89,7 +89,11 @@ HYSTERESIS = 1.25  # the loop side is released beyond HYSTERESIS × ρ0
 LOOK_AHEAD = 2.0  # s: the side is chosen toward where the moving goal will be
 MOVING = 0.1  # m/s: a goal slower than this is hovering: no lane direction to brake across
 BRAKE_ACROSS = 0.3  # m/s: braking across the lane above this speed comes first in a_max
-OBSTACLE_PASSES = 3  # rounds of projecting a velocity on the obstacle terms' envelopes
+# Rounds of projecting a velocity on the obstacle terms' envelopes, until one moves nothing:
+# a circle beside a wall gives two nearly parallel limits, met one after the other slowly
+# (in the compared runs 3 rounds left up to 1.4 m/s over an envelope, 10 left 0.15 m/s,
+# 30 left 0.0003 m/s).
+OBSTACLE_PASSES = 30
 
 
 @dataclass(frozen=True)
@@ -517,13 +521,13 @@ def _obstacle_brake(d: np.ndarray, nrm: np.ndarray, cfg: ApfConfig, dt: float):
     """The obstacle envelope for surface distances ``d`` (B, N, M) and normals: a function
     removing any speed toward an obstacle beyond the braking envelope of ``d − d_stop``.
 
-    The terms are projected on one after another, nearest first, for up to
-    ``OBSTACLE_PASSES`` rounds: the nearest wall takes off what it must and the walls behind
-    it are then met already. Adding every term's correction at once instead counted a
-    building's walls and corners again and again; 3 m from a barn it cancelled a drone's
-    whole command, and the drone stood there for good, outside the loop force's reach. The
-    envelope is computed once per step; the returned function is applied to each candidate
-    velocity.
+    The terms are projected on one after another, nearest first, round after round until a
+    round changes nothing (at most ``OBSTACLE_PASSES``): the nearest wall takes off what it
+    must and the walls behind it are then met already. Adding every term's correction at
+    once instead counted a building's walls and corners again and again; 3 m from a barn it
+    cancelled a drone's whole command, and the drone stood there for good, outside the loop
+    force's reach. The envelope is computed once per step; the returned function is applied
+    to each candidate velocity.
     """
     allowed = envelope(d - D_STOP, cfg.brake_fraction * cfg.a_max, dt)
     order = np.argsort(allowed, axis=-1, kind="stable")

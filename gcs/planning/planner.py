@@ -90,7 +90,8 @@ FILL_OVERLAP = 0.3  # … and the most of it already sprayed
 ACCEL_SLACK = 1.1  # braking alone may ask a little more than a_max; beyond this a plan fails
 # Where the formation's flight would need more than that, the route is flown again with the
 # reference speed capped around the spot (from SLOW_BEFORE m before it to SLOW_AFTER m past
-# it), at SLOW_FACTOR of the spray speed, then SLOW_FACTOR² …, at most SLOW_RETRIES times.
+# it) at SLOW_FACTOR of the fastest it is flown there, lowered so each round, at most
+# SLOW_RETRIES times.
 SLOW_FACTOR = 0.6
 SLOW_BEFORE, SLOW_AFTER = 30.0, 10.0  # m of route
 SLOW_RETRIES = 3
@@ -706,7 +707,8 @@ def fly_slowing_where_needed(
         near = np.zeros(len(route.s), bool)
         for s_bad in np.unique(np.round(flight.s[over])):
             near |= (route.s > s_bad - SLOW_BEFORE) & (route.s < s_bad + SLOW_AFTER)
-        cap[near] = np.minimum(cap[near], SLOW_FACTOR ** (attempt + 1) * params.speed)
+        # SLOW_FACTOR of the fastest the stretch is flown now, so every round slows it
+        cap[near] = np.minimum(cap[near], SLOW_FACTOR * v[near].max())
         v = speed_profile(route, params.speed, params.max_accel, cap)
     return flight  # pragma: no cover - the loop returns
 
@@ -793,10 +795,10 @@ def spray_flags(
         cand = np.nonzero(ok)
         pts = pos[cand]
         inside = shapely.contains_xy(sprayable, pts[:, 0], pts[:, 1])
-        # A drone line along the field's edge is in the field: on the boundary to within
-        # ON_EDGE (float noise of a rotated field; the plan's 0.1 mm rounding) counts, as
-        # the line a hair inside does; testing the interior alone switched such a line off
-        # and left the strip between it and its neighbour unsprayed.
+        # A drone line along the field's edge is in the field: within ON_EDGE of the region
+        # counts (the drone settling onto that line from a few cm outside; float noise of a
+        # rotated field), as the line a hair inside does; testing the interior alone
+        # switched such a line off and left the strip between it and its neighbour dry.
         if not inside.all():
             out = np.nonzero(~inside)[0]
             inside[out] = shapely.distance(sprayable, shapely.points(pts[out])) <= ON_EDGE
@@ -1399,15 +1401,18 @@ def _place(
 
     A drone that finds no delay within ``max_delay`` is often in the way of one placed
     before it while it hovers, waiting (no delay helps then): it is moved to the front of
-    the order and all are placed again, once per drone at most. None if that fails too."""
+    the order and all are placed again, for at most as many rounds as drones with legs and
+    never twice in one order. None if that fails too."""
     order = sorted((i for i in range(len(ext)) if len(ext[i].pos)), key=lambda i: -len(ext[i].pos))
-    tried: set[tuple[int, ...]] = set()
-    while tuple(order) not in tried:
-        tried.add(tuple(order))
+    tried = {tuple(order)}
+    for _ in range(max(len(order), 1)):
         placed = _place_in_order(ext, ends, need, max_delay, order)
         if not isinstance(placed, int):
             return placed
         order = [placed, *(i for i in order if i != placed)]
+        if tuple(order) in tried:
+            break
+        tried.add(tuple(order))
     return None
 
 

@@ -244,7 +244,7 @@ def test_a_drone_rejoining_its_line_while_its_slot_speeds_up_does_not_overshoot(
 
 
 @pytest.mark.parametrize("jit", [False, True])
-def test_a_neighbour_whose_line_clears_the_tree_stays_on_it(jit: bool) -> None:
+def test_a_neighbour_whose_line_clears_the_tree_stays_on_it(jit: bool, monkeypatch) -> None:
     """A drone on its slot, its line 0.5 m outside a tree grown by the clearance (inside the
     repulsion zone), the slot moving at 3 m/s: the tree stands in nobody's way there, so it
     is not repelled and keeps its line. The paper's repulsion on every drone in the zone
@@ -252,20 +252,17 @@ def test_a_neighbour_whose_line_clears_the_tree_stays_on_it(jit: bool) -> None:
     envelope still holds its speed toward the tree: at 4 m/s it bends the pass by 0.26 m.)"""
     from gcs.planning import apf
 
+    monkeypatch.setattr(apf, "USE_JIT", jit)
     obs = one_obstacle(3.0)
     ys = {}
     for repel_all in (False, True):
         cfg = ApfConfig(repel_all=repel_all)
         state = new_state(np.array([[-12.0, 3.5]]), np.array([[3.0, 0.0]]), obs.count)
         path = []
-        apf.USE_JIT = jit
-        try:
-            for k in range(1, 81):
-                goal = np.array([[-12.0 + 3.0 * 0.1 * k, 3.5]])
-                step(state, goal, np.array([[3.0, 0.0]]), obs, cfg, 0.1)
-                path.append(state.p[0, 0].copy())
-        finally:
-            apf.USE_JIT = True
+        for k in range(1, 81):
+            goal = np.array([[-12.0 + 3.0 * 0.1 * k, 3.5]])
+            step(state, goal, np.array([[3.0, 0.0]]), obs, cfg, 0.1)
+            path.append(state.p[0, 0].copy())
         ys[repel_all] = np.array(path)[:, 1]
         assert np.linalg.norm(np.array(path), axis=1).min() >= 3.0
     assert np.abs(ys[False] - 3.5).max() < 1e-9
@@ -282,7 +279,8 @@ def test_the_tree_in_the_way_still_repels_and_loops_the_drone_round() -> None:
     threat = obs.threatened(p, goal, np.zeros((2, 2)))
     assert threat[:, 0].tolist() == [True, False]
     step(state, goal, np.zeros((2, 2)), obs, ApfConfig(), 0.1)
-    assert state.side[0, 0, 0] != 0
+    # pulled straight east alone, the drone in the way is pushed off and round: up here
+    assert state.v[0, 0, 1] > 0.1, state.v[0, 0]
     assert abs(state.v[0, 1, 1]) < 1e-12  # the neighbour only moves along its line
 
 
