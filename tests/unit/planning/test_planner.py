@@ -98,6 +98,19 @@ def test_refly_closes_the_obstacle_shadows_safely(paper) -> None:
         assert d.samples.x[:t_main] == d0.samples.x
 
 
+def sprayed_swaths(plan: Plan) -> shapely.Geometry:
+    """The union of every drone's pump-on swaths (flat-ended, spray radius wide)."""
+    r = plan.params.spray_radius
+    capsules = []
+    for t in plan.trajectories():
+        xy = t.position[:, :2]
+        edges = np.diff(np.concatenate([[0], t.spray.astype(int), [0]]))
+        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
+            if b - a >= 2:
+                capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
+    return shapely.union_all(capsules)
+
+
 def coverage_of_lanes(field: Field, plan: Plan) -> float:
     """Share of what the lanes are to spray, away from obstacles, inside some pump-on swath.
 
@@ -130,15 +143,7 @@ def coverage_of_lanes(field: Field, plan: Plan) -> float:
                 if isinstance(g, shapely.LineString) and g.length > max(2 * step, shortest):
                     inner = shapely.ops.substring(g, step, g.length - step)
                     reach.append(inner.buffer(r, cap_style="flat"))
-    capsules = []
-    for t in plan.trajectories():
-        xy = t.position[:, :2]
-        on = t.spray
-        edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
-        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
-            if b - a >= 2:
-                capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
-    sprayed = shapely.union_all(capsules)
+    sprayed = sprayed_swaths(plan)
     apf = effective_apf(params)
     near = shapely.union_all([o.footprint.buffer(apf.clearance + 20.0) for o in field.obstacles])
     away = field.sprayable().difference(near)
@@ -383,16 +388,8 @@ def test_the_flush_band_sprays_where_the_other_bands_line_leaves_the_field() -> 
     field = Field(boundary=outline, origin=(8.5, 47.4))
     plan = plan_field(field, PlanParams(drones=8))
     check_invariants(field, plan)
-    r = plan.params.spray_radius
-    capsules = []
-    for t in plan.trajectories():
-        xy, on = t.position[:, :2], t.spray
-        edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
-        for a, b in zip(np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0], strict=True):
-            if b - a >= 2:
-                capsules.append(shapely.LineString(xy[a:b]).buffer(r, cap_style="flat"))
     strip = box(19.0, 30.0, 20.0, 50.0)
-    assert strip.intersection(shapely.union_all(capsules)).area > 0.99 * strip.area
+    assert strip.intersection(sprayed_swaths(plan)).area > 0.99 * strip.area
     assert coverage_of_lanes(field, plan) > 0.999
 
 
