@@ -75,7 +75,10 @@ class ReferenceSampler:
     """Vectorised sampling of N trajectories at one time (O(N) work per call, no copies).
 
     Same interpolation as :meth:`Trajectory.sample`: linear, yaw on the unwrapped angle,
-    spray held from the preceding sample, clamped outside each trajectory's span.
+    clamped outside each trajectory's span; spray on between two samples only where both
+    are on, the planner's coverage model (the pump runs from a run's first pump-on sample
+    to its last, ``gcs.coverage.raster``): holding the preceding sample's flag instead ran
+    every pump one sample period (0.4 m at 4 m/s) past the end of its planned run.
     """
 
     def __init__(self, trajectories: Sequence[Trajectory]) -> None:
@@ -105,7 +108,7 @@ class ReferenceSampler:
             k = min(max(k, 0), len(ts) - 2)
             w = (tc - ts[k]) / (ts[k + 1] - ts[k])
             out[i] = cols[k] + w * (cols[k + 1] - cols[k])
-            spray[i] = sp[k] if w < 1.0 else sp[k + 1]
+            spray[i] = sp[k] if w <= 0.0 else sp[k + 1] if w >= 1.0 else sp[k] and sp[k + 1]
         yaw = (out[:, 9] + np.pi) % (2 * np.pi) - np.pi
         t0 = float(t) if np.ndim(t) == 0 else float(np.min(times))
         return ReferenceBatch(t0, out[:, 0:3], out[:, 3:6], out[:, 6:9], yaw, spray)

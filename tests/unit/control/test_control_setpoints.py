@@ -53,6 +53,20 @@ def test_reference_sampler_matches_trajectory_sample_for_every_drone() -> None:
             assert np.isclose(np.cos(b.yaw[i] - s.yaw), 1.0) and b.spray[i] == s.spray
 
 
+def test_reference_sampler_sprays_a_run_from_its_first_on_sample_to_its_last() -> None:
+    """Between the last pump-on sample of a run and the next (off) sample the pump is off,
+    as the planner's coverage model has it; so it is between an off sample and the first on."""
+    tr = reference.u_turn(lane=20.0)
+    switches = np.flatnonzero(np.diff(tr.spray.astype(int)))
+    assert len(switches) >= 2  # on → off into the turn, off → on out of it
+    sampler = ReferenceSampler([tr])
+    for k in switches:  # the interval between sample k and k + 1 changes the flag
+        mid = 0.5 * (tr.t[k] + tr.t[k + 1])
+        assert not sampler.sample(mid).spray[0] and not tr.sample(mid).spray
+        assert sampler.sample(tr.t[k]).spray[0] == tr.spray[k]
+        assert sampler.sample(tr.t[k + 1]).spray[0] == tr.spray[k + 1]
+
+
 def test_fleet_stream_of_a_20_minute_mission_has_bounded_memory() -> None:
     """5 drones × 20 min × 50 Hz = 60 000 ticks, produced lazily: memory does not grow."""
     leader = reference.path_trajectory(
