@@ -69,8 +69,10 @@ from gcs.planning.planner import (
     fly_refly,
     lane_lines,
     obstacle_clearance,
+    pump_speed_floor,
     refly_flags,
     refly_legs,
+    refly_run_in,
     refly_transits,
     sprayable_region,
 )
@@ -250,6 +252,7 @@ def plan_gap_refly(
     if not any(shares):
         return None
     transits = refly_transits(fld, clearance)
+    run_in = refly_run_in(params, fld, clearance)
     attempts = [shares]
     flying = [i for i in range(n) if shares[i]]
     if len(flying) > 1:
@@ -263,13 +266,14 @@ def plan_gap_refly(
         flyers = [i for i in range(n) if share[i]]
         try:
             firsts = [_first_leg(share[i], where[i]) for i in flyers]
+            # each flyer starts where its first leg is flown from (its run-in, if any)
+            begin = np.array([refly.leg_ends(f, *run_in)[0] for f in firsts])
             ext = [
-                fly_refly(f.start, share[i], transits, params)
-                for f, i in zip(firsts, flyers, strict=True)
+                fly_refly(b, share[i], transits, params, fld, clearance)
+                for b, i in zip(begin, flyers, strict=True)
             ]
         except NoPathError:
             continue
-        begin = np.array([f.start for f in firsts])
         placed = _place(ext, begin, sep_need + 0.1, round(REFLY_MAX_DELAY_S / params.dt))
         if placed is None:
             continue
@@ -281,7 +285,9 @@ def plan_gap_refly(
         acc = np.zeros_like(pos)
         flags = np.zeros((k, n), bool)
         k_end = np.ones(n, int)
-        pumps = refly_flags(coarse, count, todo, ext, params.spray_radius, gain)
+        pumps = refly_flags(
+            coarse, count, todo, ext, params.spray_radius, gain, pump_speed_floor(params)
+        )
         for j, i in enumerate(flyers):
             e, d, m = ext[j], int(delay[j]), len(ext[j].pos)
             pos[:, i] = begin[j]

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,8 @@ ON_EDGE = 0.05  # m: a drone centre this close to the sprayable region counts as
 APF_STEP = 0.1  # s: the APF's integration step (windows are resampled onto the plan's dt)
 CONVERGED_POS = 0.01  # m: a drone is back on its slot below this error …
 CONVERGED_VEL = 0.02  # m/s … and this velocity error
+PUMP_SPEED_FLOOR = 0.2  # m/s: no pump below it (a drone starting or stopping)
+REFLY_RUN_IN_SPEED = 1.2  # × the pump's speed floor at a straight re-fly leg's ends
 RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the obstacle
 COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
 REFLY_RESOLUTION = 0.25  # m: the grid the re-fly legs are planned on
@@ -747,8 +750,9 @@ def spray_flags(
     sprayable: shapely.Geometry,
     tolerance: float,
     radius: float,
+    min_speed: float = PUMP_SPEED_FLOOR,
 ) -> np.ndarray:
-    """(K, N) pump state by the rule in the module docstring.
+    """(K, N) pump state by the rule in the module docstring; off below ``min_speed``.
 
     A drone whose swath lies (all but 10 % of a radius) inside a strip another band sprays
     keeps its pump off there: where, at the drone's place along the lane, that band's lines
@@ -778,7 +782,7 @@ def spray_flags(
         & (x <= spans[j, 1][:, None] + 1e-6)
         & (np.abs(y - line) <= tolerance)
         & (vx_lane * direction[:, None] >= 0.9 * speed)
-        & (speed > 0.2)
+        & (speed > min_speed)
     )
     fresh_ok = (
         np.minimum(line + radius, fresh[j, 1][:, None])
@@ -1088,7 +1092,15 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
         field, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
     )
     flags = spray_flags(
-        pos, vel, flight.lane, lanes, offsets[:, 1], sprayable, tol, params.spray_radius
+        pos,
+        vel,
+        flight.lane,
+        lanes,
+        offsets[:, 1],
+        sprayable,
+        tol,
+        params.spray_radius,
+        pump_speed_floor(params),
     )
     min_run = math.ceil(params.min_spray_on / params.dt)
     flags = drop_short_runs(flags, min_run)
@@ -1281,10 +1293,19 @@ def refly_transits(field: Field, clearance: float) -> refly.Transits:
 
 
 def fly_refly(
-    start: np.ndarray, legs: list[refly.Leg], transits: refly.Transits, params: PlanParams
+    start: np.ndarray,
+    legs: list[refly.Leg],
+    transits: refly.Transits,
+    params: PlanParams,
+    field: Field | None = None,
+    clearance: float = 0.0,
 ) -> refly.Extension:
     """One drone over its re-fly legs from ``start`` (``refly.fly_legs`` at the plan's
-    speeds; contour legs under the planner's curvature-limited profile)."""
+    speeds; contour legs under the planner's curvature-limited profile). Straight legs get
+    the run-in that brings the drone to ``REFLY_RUN_IN_SPEED`` × the pump's speed floor at
+    the leg's start (and as long a run-out), where that point stays as far from every
+    obstacle as the legs' own ends must (``refly_keep_off``) so the transits reach it."""
+    run_in, may_fly = refly_run_in(params, field, clearance)
     return refly.fly_legs(
         start,
         legs,
@@ -1294,7 +1315,26 @@ def fly_refly(
         params.dt,
         params.v_max,
         lambda pts, v: fly_path(pts, v, params.max_accel, params.dt),
+        run_in=run_in,
+        may_fly=may_fly,
     )
+
+
+def refly_run_in(
+    params: PlanParams, field: Field | None, clearance: float
+) -> tuple[float, Callable[[np.ndarray], bool] | None]:
+    """The run-in [m] of straight re-fly legs and the test of where it may go (None: anywhere)."""
+    run_in = (REFLY_RUN_IN_SPEED * pump_speed_floor(params)) ** 2 / (
+        2.0 * PROFILE_SHARE * params.max_accel
+    )
+    if field is None or not field.obstacles:
+        return run_in, None
+    keep_off = refly_keep_off(clearance) - 0.05
+
+    def may_fly(xy: np.ndarray) -> bool:
+        return bool(obstacle_clearance(field, np.asarray(xy, float)[None])[0] >= keep_off)
+
+    return run_in, may_fly
 
 
 def refly_flags(
@@ -1304,21 +1344,36 @@ def refly_flags(
     ext: list[refly.Extension],
     radius: float,
     gain: float = REFLY_GAIN,
+    min_speed: float = PUMP_SPEED_FLOOR,
 ) -> list[np.ndarray]:
     """Pump flags along each drone's re-fly extension: straight legs where ``gain`` of
     the disc is unsprayed (``todo``), then contour legs where they still spray more missed
-    ground than sprayed ground (``refly.greedy_pump``, judged after every straight leg)."""
-    flags = [e.spray & ~e.contour & (share_at(grid, todo, e.pos) >= gain) for e in ext]
+    ground than sprayed ground (``refly.greedy_pump``, judged after every straight leg);
+    nowhere below ``min_speed`` (a leg starting or ending at rest)."""
+    fast = [np.linalg.norm(e.vel, axis=-1) > min_speed for e in ext]
+    flags = [
+        e.spray & ~e.contour & (share_at(grid, todo, e.pos) >= gain) & f
+        for e, f in zip(ext, fast, strict=True)
+    ]
     if any(e.contour.any() for e in ext):
         stamps = count.astype(np.int32)
         for e, f in zip(ext, flags, strict=True):
             for a, b in runs(f):
                 stamp_pass(grid, e.pos[a:b], radius, stamps)
         covered = stamps >= 1
-        for e, f in zip(ext, flags, strict=True):
-            if (e.spray & e.contour).any():
-                f |= refly.greedy_pump(grid, covered, e.pos, e.spray & e.contour, radius)
+        for e, f, ok in zip(ext, flags, fast, strict=True):
+            if (e.spray & e.contour & ok).any():
+                f |= refly.greedy_pump(grid, covered, e.pos, e.spray & e.contour & ok, radius)
     return flags
+
+
+def pump_speed_floor(params: PlanParams) -> float:
+    """The lowest planned speed with the pump on [m/s]. Under dose control the runtime
+    switches the pump off below ``pump_min_speed`` (the nozzles cannot hold the rate there), so
+    the plan does too: its predicted coverage is what will be flown."""
+    if params.application_rate_l_ha is not None:
+        return max(PUMP_SPEED_FLOOR, params.pump_min_speed)
+    return PUMP_SPEED_FLOOR
 
 
 def with_refly(
@@ -1358,7 +1413,10 @@ def with_refly(
         attempts.append([legs if i == best else [] for i in range(params.drones)])
     for share in attempts:
         try:
-            ext = [fly_refly(ends[i], share[i], transits, params) for i in range(params.drones)]
+            ext = [
+                fly_refly(ends[i], share[i], transits, params, field, clearance)
+                for i in range(params.drones)
+            ]
         except NoPathError:
             continue
         if max(len(e.pos) for e in ext) == 0:
@@ -1375,7 +1433,9 @@ def with_refly(
         a2 = np.concatenate([acc, np.zeros((extra, *acc.shape[1:]))])
         f2 = np.concatenate([flags, np.zeros((extra, flags.shape[1]), bool)])
         ends_k = k_end.copy()
-        pumps = refly_flags(grid, count, todo, ext, params.spray_radius)
+        pumps = refly_flags(
+            grid, count, todo, ext, params.spray_radius, min_speed=pump_speed_floor(params)
+        )
         for i, e in enumerate(ext):
             m, d = len(e.pos), k0 + starts[i]
             if m:

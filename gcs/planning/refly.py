@@ -29,9 +29,13 @@ pump on along legs only. Transits go straight where the segment keeps ``clearanc
 obstacle, else along the grid A* path (``gcs.planning.astar``, same clearance), shortened by
 string-pulling. Every straight piece is flown rest-to-rest with a trapezoidal speed profile
 (``|a| ≤ a_t``, ``v ≤ speed``), so the legs keep the plan's speed and acceleration limits
-exactly and a corner is a stop, not a curve. Yaw is held (a sprayer's nozzles need no
-heading). The caller checks clearance and separation of the result as for any plan, and
-falls back to one drone flying every leg, or to no legs, when a check fails.
+exactly and a corner is a stop, not a curve. A straight leg is flown from a run-in before
+its start to a run-out past its end (where the caller's ``may_fly`` allows: not into an
+obstacle's keep-off ring), the pump on only between its ends: the drone is at speed where the
+gap begins and ends, as a dose-controlled pump needs (off below ``pump_min_speed``). Yaw is
+held (a sprayer's nozzles need no heading). The caller checks clearance and separation of the
+result as for any plan, and falls back to one drone flying every leg, or to no legs, when a
+check fails.
 """
 
 from __future__ import annotations
@@ -402,6 +406,22 @@ class Extension:
 PathFlyer = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+def leg_ends(
+    lg: Leg, run_in: float = 0.0, may_fly: Callable[[np.ndarray], bool] | None = None
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Where a leg is flown from and to, and the span [m from there] the pump is on: a
+    straight leg ``run_in`` metres longer at each end where ``may_fly`` allows that point."""
+    a, b, span = lg.start, lg.end, (0.0, lg.length)
+    if lg.path is None and run_in > 0.0 and lg.length > 1e-6:
+        u = (lg.end - lg.start) / lg.length
+        before, after = lg.start - run_in * u, lg.end + run_in * u
+        if may_fly is None or may_fly(before):
+            a, span = before, (run_in, run_in + lg.length)
+        if may_fly is None or may_fly(after):
+            b = after
+    return a, b, span
+
+
 def fly_legs(
     start: np.ndarray,
     legs: Sequence[Leg],
@@ -411,24 +431,34 @@ def fly_legs(
     dt: float,
     transit_speed: float | None = None,
     fly_path: PathFlyer | None = None,
+    run_in: float = 0.0,
+    may_fly: Callable[[np.ndarray], bool] | None = None,
 ) -> Extension:
     """One drone from ``start`` over ``legs`` in greedy nearest-endpoint order (legs at
     ``speed``, transits at ``transit_speed``, default ``speed``). Contour legs are flown by
-    ``fly_path`` (the planner's curvature-limited speed profile)."""
+    ``fly_path`` (the planner's curvature-limited speed profile).
+
+    A straight leg is flown from ``run_in`` metres before its start to as far past its end,
+    on its own line, where ``may_fly`` allows that point, with the pump on only between its
+    ends: a leg flown rest to rest is slow at both ends, where a dose-controlled pump stays
+    off (below ``PlanParams.pump_min_speed``)."""
     todo = list(legs)
     here = np.asarray(start, float)
-    pieces: list[tuple[np.ndarray, np.ndarray, bool, np.ndarray | None]] = []
+    # (from, to, pump-on span along the piece in metres or None, contour polyline)
+    pieces: list[tuple[np.ndarray, np.ndarray, tuple[float, float] | None, np.ndarray | None]]
+    pieces = []
     while todo:
         d = [min(np.linalg.norm(lg.start - here), np.linalg.norm(lg.end - here)) for lg in todo]
         lg = todo.pop(int(np.argmin(d)))
         if np.linalg.norm(lg.end - here) < np.linalg.norm(lg.start - here):
             lg = lg.reversed()
-        path = transits.path(here, lg.start)
-        pieces += [(p, q, False, None) for p, q in itertools.pairwise(path)]
-        pieces.append((lg.start, lg.end, True, lg.path))
-        here = lg.end
+        a, b, span = leg_ends(lg, run_in, may_fly)
+        path = transits.path(here, a)
+        pieces += [(p, q, None, None) for p, q in itertools.pairwise(path)]
+        pieces.append((a, b, span, lg.path))
+        here = b
     chunks: list[tuple[np.ndarray, ...]] = []
-    for p, q, spray, poly in pieces:
+    for p, q, span, poly in pieces:
         if poly is not None:
             if fly_path is None:
                 raise ValueError("a contour leg needs fly_path")
@@ -440,9 +470,14 @@ def fly_legs(
         if length < 1e-6:
             continue
         u = (q - p) / length
+        spray = span is not None
         _, s, v, a = trapezoid(length, speed if spray else (transit_speed or speed), accel, dt)
         s, v, a = s[1:], v[1:], a[1:]  # the first sample is the previous piece's last
-        on = np.full(len(s), spray) & (v > 0.2)
+        on = v > 0.2
+        if span is None:
+            on[:] = False
+        else:
+            on &= (s >= span[0] - 1e-9) & (s <= span[1] + 1e-9)
         straight = (p + s[:, None] * u, v[:, None] * u, a[:, None] * u, on)
         chunks.append((*straight, np.zeros(len(s), bool)))
     if not chunks:
@@ -486,6 +521,7 @@ __all__ = [
     "fly_legs",
     "gap_legs",
     "greedy_pump",
+    "leg_ends",
     "missed_area",
     "missed_regions",
     "trapezoid",

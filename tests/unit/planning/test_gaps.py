@@ -69,10 +69,16 @@ def test_the_half_flown_share_is_closed_by_the_vehicles_that_can_fly(flown) -> N
         grid, [tr[i].position[:, :2] for i in g.flyers], [tr[i].spray for i in g.flyers], 1.5
     )
     assert figures(grid, after).missed_pct < 1.5
+    # the plan sets a target rate: no leg sprays below the pump's 1 m/s (the open-field legs
+    # have a run-in, so the first one starts behind its gap)
+    for i in g.flyers:
+        assert np.linalg.norm(tr[i].velocity[tr[i].spray, :2], axis=1).min() > 1.0
     # Left: wedges round the tree and a lens beside a detour, where a leg's disc would
-    # spray more ground twice than it fills (pump off there: both weigh the same).
+    # spray more ground twice than it fills (pump off there: both weigh the same), and the
+    # legs beside the tree too short to reach the dose-controlled pump's 1 m/s (a run-in
+    # would enter the tree's keep-off ring).
     closable = closable_missed_m2(plan, grid, after)
-    assert closable < 0.01 * before.sprayable_m2, closable
+    assert closable < 0.012 * before.sprayable_m2, closable
     assert g.plan.metrics.predicted_missed_pct == pytest.approx(
         figures(grid, after).missed_pct, abs=0.3
     )

@@ -409,6 +409,30 @@ def test_the_e2e_field_with_re_fly_is_planned_within_one_percent() -> None:
     assert loose.metrics.predicted_over_sprayed_pct > m.predicted_over_sprayed_pct + 0.1
 
 
+def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
+    """Under dose control the runtime keeps the pump off below ``pump_min_speed``; the plan
+    does too, so what it predicts is what is flown. On the e2e field a re-fly leg starts at
+    rest by the tree's keep-off ring (no run-in fits there): without a target rate its
+    pump is on from 0.2 m/s."""
+    field = Field(boundary=box(0, 5, 40, 35), origin=(8.5, 47.4),
+                  obstacles=(CircleObstacle((22.0, 19.0), 1.5, 8.0, "tree"),))  # fmt: skip
+    kw = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
+
+    def slowest_spraying(plan: Plan) -> float:
+        return min(
+            float(np.linalg.norm(tr.velocity[tr.spray, :2], axis=1).min())
+            for tr in plan.trajectories()
+            if tr.spray.any()
+        )
+
+    dosed = predict_coverage(field, plan_field(field, PlanParams(**kw, application_rate_l_ha=20)))
+    check_invariants(field, dosed)
+    assert slowest_spraying(dosed) > dosed.params.pump_min_speed == 1.0
+    m = dosed.metrics
+    assert m.predicted_missed_pct < 0.95 and m.predicted_over_sprayed_pct < 0.8, m
+    assert slowest_spraying(plan_field(field, PlanParams(**kw))) < 0.5
+
+
 def test_refly_legs_reach_between_the_close_obstacles() -> None:
     """On the many-obstacles field a re-fly transit starts between two obstacles close
     together, where every 0.5 m A* cell counts as occupied: the finer grid finds the way

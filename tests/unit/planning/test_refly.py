@@ -66,6 +66,41 @@ def test_trapezoid_is_rest_to_rest_within_limits(length: float) -> None:
     assert np.allclose(np.gradient(s, t)[1:-1], v[1:-1], atol=0.07)
 
 
+def _open_transits() -> refly.Transits:
+    circles = (np.zeros((0, 2)), np.zeros(0))
+    return refly.Transits(shapely.GeometryCollection(), 1.5, (-5, -5, 25, 15), circles, [])
+
+
+def test_a_straight_leg_gets_a_run_in_and_out_with_the_pump_on_only_over_the_leg() -> None:
+    """Flown rest to rest, a leg is slow at both ends, where a dose-controlled pump stays
+    off; with a run-in the drone is at speed where the leg starts and still where it ends."""
+    leg = refly.Leg(np.array([5.0, 5.0]), np.array([15.0, 5.0]), 0)
+    run_in = 1.2**2 / (2 * 1.3)
+    e = refly.fly_legs(np.array([0.0, 5.0]), [leg], _open_transits(), 4.0, 1.3, 0.05,
+                       run_in=run_in)  # fmt: skip
+    speed = np.linalg.norm(e.vel, axis=1)
+    x_on = e.pos[e.spray, 0]
+    assert x_on.min() == pytest.approx(5.0, abs=0.25)
+    assert x_on.max() == pytest.approx(15.0, abs=0.25)
+    assert speed[e.spray].min() >= 1.1  # the run-in brought it to ≥ 1.2 m/s before x = 5
+    assert e.pos[-1, 0] == pytest.approx(15 + run_in)  # run out past the leg's end
+    # without a run-in the same leg is sprayed from 0.2 m/s
+    bare = refly.fly_legs(np.array([0.0, 5.0]), [leg], _open_transits(), 4.0, 1.3, 0.05)
+    assert np.linalg.norm(bare.vel, axis=1)[bare.spray].min() < 0.5
+    assert bare.pos[-1, 0] == pytest.approx(15.0)
+
+
+def test_a_run_in_is_left_out_where_it_may_not_fly() -> None:
+    """Toward an obstacle's keep-off ring the leg starts (or ends) where it is cut."""
+    leg = refly.Leg(np.array([5.0, 5.0]), np.array([15.0, 5.0]), 0)
+    e = refly.fly_legs(np.array([5.0, 5.0]), [leg], _open_transits(), 4.0, 1.3, 0.05,
+                       run_in=0.6, may_fly=lambda xy: float(xy[0]) > 4.9)  # fmt: skip
+    assert e.pos[:, 0].min() >= 5.0 - 1e-9  # no run-in before x = 5
+    assert e.pos[-1, 0] == pytest.approx(15.6)  # the run-out past x = 15 is allowed
+    a, b, span = refly.leg_ends(leg, 0.6, lambda xy: float(xy[0]) > 4.9)
+    assert np.allclose(a, leg.start) and np.allclose(b, [15.6, 5.0]) and span == (0.0, 10.0)
+
+
 def test_transits_go_round_an_obstacle_with_clearance() -> None:
     tree = Point(10, 5).buffer(2.0)
     tr = refly.Transits(tree, 1.5, (-5, -5, 25, 15), (np.array([[10.0, 5.0]]), np.array([2.0])), [])
