@@ -8,8 +8,10 @@ climbs ``i × takeoff_stagger_s`` after the first, to its own transit altitude
 ``spray_height + transit_alt_extra + i × transit_alt_step``: altitude separation while the
 paths to the formation's slots cross) → ``transit`` (offboard: a carrot moving at
 ``transit_speed`` to the first sample of its trajectory at transit altitude; when every live
-vehicle of the group is there, all descend to the plan's start; when all are there the
-formation is assembled) → ``spraying`` (the plan at the vehicle's mission time τᵢ) →
+vehicle of the group is there, all descend to the plan's start; when all sit on it, within
+``start_tol_m`` and slower than ``start_speed_m_s`` horizontally, the formation is assembled:
+a vehicle still settling would fly its first metres off its line, or within ``arrive_tol_m``
+once ``start_settle_s`` have passed) → ``spraying`` (the plan at the vehicle's mission time τᵢ) →
 ``returning`` (RTL, each as soon as its own share is flown) → ``landed``.
 
 Groups and clocks. Vehicles that start the plan together form a *cohort* (the formation at
@@ -151,6 +153,12 @@ class MissionConfig:
     transit_alt_step: float = 1.5
     transit_speed: float = 3.0  # m/s, mission time
     arrive_tol_m: float = 1.0
+    # the plan starts once every vehicle of the cohort sits on its start: this close and this
+    # slow horizontally (a vehicle still settling from the descent flies its first metres off
+    # its line, a sliver unsprayed beside it), or after start_settle_s of mission time anyway
+    start_tol_m: float = 0.05
+    start_speed_m_s: float = 0.2
+    start_settle_s: float = 8.0
     offboard_warmup_s: float = 0.3
     end_hold_s: float = 1.0  # mission time at the last sample before returning
     lost_after_s: float = 3.0
@@ -196,6 +204,7 @@ class Cohort:
     stage: str = "takeoff"  # takeoff | transit | descend | plan
     t0: float = 0.0  # loop time the transit carrot started
     holding: str | None = None  # why it waits over its start (separation)
+    descend_t0: float = 0.0  # loop time the descent to the plan's start began
     next_check: float = 0.0
 
 
@@ -712,6 +721,7 @@ class MissionRuntime:
         if not live:
             return
         ok = True
+        settling = (now - cohort.descend_t0) * self.cfg.time_scale < self.cfg.start_settle_s
         for i in live:
             p = np.array([*states[i].enu[:2], states[i].alt_rel])
             goal = (
@@ -720,6 +730,10 @@ class MissionRuntime:
                 else self._start[i]
             )
             ok &= bool(np.linalg.norm(p - goal) < self.cfg.arrive_tol_m)
+            if cohort.stage == "descend" and settling:
+                off = float(np.linalg.norm(p[:2] - goal[:2]))
+                speed = float(np.hypot(*states[i].velocity_enu[:2]))
+                ok &= off < self.cfg.start_tol_m and not speed >= self.cfg.start_speed_m_s
         if not ok:
             return
         if cohort.stage == "transit":
@@ -738,6 +752,7 @@ class MissionRuntime:
                 return
             cohort.holding = None
             cohort.stage = "descend"
+            cohort.descend_t0 = now
             self._event(None, f"vehicles {live} at their slots; descending to spray height")
         else:
             cohort.stage = "plan"

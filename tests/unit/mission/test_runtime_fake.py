@@ -169,6 +169,50 @@ def _two_drone_plan():
     )
 
 
+class OffsetLink(FakeLink):
+    """Flies every setpoint ``offset`` metres east of where it was sent (a vehicle still
+    settling onto its start after the descent)."""
+
+    def __init__(self, sys_id: int, east: float, offset: float) -> None:
+        super().__init__(sys_id, east)
+        self.offset = offset
+
+    def send_setpoint(self, sp: PositionSetpoint) -> None:
+        super().send_setpoint(sp)
+        frame = LocalFrame(*ORIGIN)
+        x, y = frame.to_enu(sp.lon, sp.lat)
+        lon, lat = frame.to_lonlat(float(x) + self.offset, float(y))
+        self._up(lat=float(lat), lon=float(lon))
+
+
+@pytest.mark.parametrize("settles", [True, False])
+def test_the_plan_starts_once_every_vehicle_sits_on_its_start(settles: bool) -> None:
+    """A vehicle 0.3 m off its start after the descent would fly its first metres off its
+    line: the plan waits until it is within start_tol_m, or start_settle_s have passed."""
+    links = [OffsetLink(1, 0.0, 0.3), FakeLink(2, 5.0)]
+    cfg = MissionConfig(time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
+    rt = MissionRuntime(_two_drone_plan(), links, cfg)
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "descend", 10, "descending")
+        t0 = time.monotonic()
+        await asyncio.sleep(0.3)  # 3 s of mission time: a perfect vehicle is there at once
+        assert rt.stage == "descend"
+        if settles:
+            links[0].offset = 0.02
+        await wait_for(lambda: rt.stage == "plan", 3, "plan started")
+        waited = (time.monotonic() - t0) * cfg.time_scale  # mission s
+        if settles:
+            assert waited < 0.5 * cfg.start_settle_s
+        else:  # never within 5 cm: the plan starts on the 1 m tolerance after the settle time
+            assert waited >= cfg.start_settle_s - 0.5
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"]
+
+
 def test_empty_tank_breakpoint_then_resume_from_it_after_refill() -> None:
     plan = _two_drone_plan()
     links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
