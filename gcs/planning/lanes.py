@@ -13,7 +13,10 @@ Method (all in a frame rotated so that lanes run along ``+x'``):
    edge (so a rectangle of height ``k·B`` is tiled exactly, to ``BAND_TOLERANCE``) and the last
    flush with the highest: the remainder becomes an overlap with the previous band, where the
    drones whose lines that band already sprayed keep the pump off (``fresh``), rather than a
-   missed strip. A field narrower than one band gets one band centred on it.
+   missed strip. A field narrower than one band gets one band centred on it. With an
+   ``inset`` (a swath overlap, :func:`fitted_spacing`) the bands tile the width less the
+   inset at each side, which is a whole number of line spacings: a flush last band's lines
+   then fall on the previous band's.
 4. A band's lanes are where its drones' lines cross the region: the union over the drone
    lines of each line ∩ region, as ``x'`` intervals; intervals closer than ``B`` are joined
    (crossing a narrow notch with the pumps off beats two more turns), wider gaps split the
@@ -116,6 +119,48 @@ def longest_edge_heading(boundary: Polygon | MultiPolygon) -> float:
 BAND_TOLERANCE = 0.05  # m: a field this much wider than k bands still gets k bands
 
 
+def lane_region(boundary: Polygon | MultiPolygon, headland: float = 0.0) -> Polygon | MultiPolygon:
+    """The region lanes are laid over: the field with holes filled, less the headland."""
+    region = filled(boundary)
+    if headland > 0:
+        region = region.buffer(-headland, join_style="mitre")
+    if region.is_empty or region.area <= 0:
+        raise FieldError("params.headland", f"a headland of {headland} m leaves no field to spray")
+    return region
+
+
+def field_height(
+    boundary: Polygon | MultiPolygon, heading: float | None = None, headland: float = 0.0
+) -> float:
+    """Width [m] of the lane region across the lanes (``heading`` as :func:`plan_lanes`)."""
+    ang = longest_edge_heading(boundary) if heading is None else float(heading)
+    rot = affinity.rotate(lane_region(boundary, headland), -ang, origin=(0, 0), use_radians=True)
+    return float(rot.bounds[3] - rot.bounds[1])
+
+
+def fitted_spacing(height: float, swath: float, overlap: float) -> tuple[float, float]:
+    """Line spacing and tiling inset for lines across ``height`` whose neighbouring swaths
+    overlap by at least ``overlap`` and whose outer swaths hang ``overlap``/2 past each edge.
+
+    ``m`` lines from ``r − overlap/2`` inside one edge to as far inside the other are
+    ``s = (height + overlap − swath)/(m − 1)`` apart, with the fewest ``m`` that makes
+    ``s ≤ swath − overlap``: the remainder a field leaves over whole swaths is spread over
+    every boundary instead of one flush band's strip. The inset ``r − overlap/2 − s/2`` is
+    where the first band's edge lies inside the field (:func:`plan_lanes` tiles between the
+    insets, ``m·s``, so a last band laid flush puts its lines on the others').
+    """
+    r = swath / 2
+    span = height + overlap - swath  # first to last line
+    step = swath - overlap
+    if step <= 0:
+        raise ValueError(f"an overlap of {overlap:g} m leaves no swath of {swath:g} m")
+    if span <= BAND_TOLERANCE:
+        return step, 0.0  # one line: centred by plan_lanes
+    m = 1 + math.ceil((span - BAND_TOLERANCE) / step)
+    spacing = span / (m - 1)
+    return spacing, max(0.0, r - overlap / 2 - spacing / 2)
+
+
 def plan_lanes(
     boundary: Polygon | MultiPolygon,
     band: float,
@@ -123,25 +168,25 @@ def plan_lanes(
     headland: float = 0.0,
     start: tuple[float, float] = (0.0, 0.0),
     line_offsets: np.ndarray | None = None,
+    inset: float = 0.0,
 ) -> LanePlan:
     """Lanes for a band of width ``band`` over the field ``boundary`` (ENU metres).
 
     ``line_offsets`` are the drones' lateral offsets from the band centre (left positive);
-    by default the band's centre line alone.
+    by default the band's centre line alone. ``inset``: the bands tile the region's width
+    less this at each side (:func:`fitted_spacing`).
     """
     if not math.isfinite(band) or band <= 0:
         raise ValueError(f"band width must be a positive number of metres, got {band}")
     if heading is not None and not math.isfinite(heading):
         raise FieldError("params.lane_heading_deg", f"lane heading must be finite, got {heading}")
-    region = filled(boundary)
-    if headland > 0:
-        region = region.buffer(-headland, join_style="mitre")
-    if region.is_empty or region.area <= 0:
-        raise FieldError("params.headland", f"a headland of {headland} m leaves no field to spray")
+    region = lane_region(boundary, headland)
     headland_area = float(filled(boundary).area - region.area)
     ang = longest_edge_heading(boundary) if heading is None else float(heading)
     rot = affinity.rotate(region, -ang, origin=(0, 0), use_radians=True)
     minx, miny, maxx, maxy = rot.bounds
+    if 0 < inset < (maxy - miny) / 2:
+        miny, maxy = miny + inset, maxy - inset
     height = maxy - miny
     n_bands = max(1, math.ceil((height - BAND_TOLERANCE) / band))
     centres = miny + band * (np.arange(n_bands) + 0.5)

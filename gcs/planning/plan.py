@@ -75,6 +75,16 @@ class PlanParams(BaseModel):
         None, description="lane direction, degrees from east CCW; default: longest edge"
     )
     headland: float = Field(0.0, ge=0, description="inset of lanes from the boundary [m]")
+    swath_overlap_m: float = Field(
+        0.0,
+        ge=0,
+        le=5,
+        description="least overlap of neighbouring swaths [m]; the outer swaths hang half of "
+        "it past the field's edges and the lines are spaced evenly across the field (the "
+        "remainder over whole swaths spread over every boundary): a cross-track error below "
+        "it leaves no sliver unsprayed, at the price of the overlap sprayed twice. 0: lines "
+        "one swath apart, the last band flush with the far edge",
+    )
     spray_off_buffer: float = Field(
         0.5, ge=0, description="pump off this far beyond obstacle and hole footprints [m]"
     )

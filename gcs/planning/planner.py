@@ -2,7 +2,11 @@
 
 Pipeline (pure; no I/O):
 
-1. Lanes for the formation's band (``gcs.planning.lanes``).
+1. Lanes for the formation's band (``gcs.planning.lanes``): lines one swath apart, or with
+   ``swath_overlap_m`` > 0 spaced evenly across the field so that neighbours overlap by at
+   least that and the outer swaths hang half of it past the edges (``lanes.fitted_spacing``).
+   A line the flush band shares with the previous one is stale up to half the overlap into
+   the fresh strip (it still overlaps only by design).
 2. Route of the band centre: lanes joined by semicircles of radius ``B/2`` between lanes of one
    cell, straight transits between cells, resampled every ``ds`` metres of arc length.
 3. Speed profile along the route: ``v ≤ speed`` and ``v ≤ √(a_n/κ)``, accelerations
@@ -28,7 +32,8 @@ Pipeline (pure; no I/O):
    field boundary's own accuracy). In the flush band's overlap the pump stays off where the
    other band's lines over the swath are in the sprayable region, and sprays where one is
    not. Pump-on runs shorter than ``min_spray_on`` are dropped (a pump cannot usefully pulse
-   that fast).
+   that fast), and the pump is off below 0.2 m/s (below ``pump_min_speed`` under dose control,
+   as the runtime keeps it: ``pump_speed_floor``).
 """
 
 from __future__ import annotations
@@ -49,7 +54,7 @@ from gcs.planning.apf import D_STOP, ApfConfig, Obstacles, envelope, new_state, 
 from gcs.planning.astar import NoPathError
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
 from gcs.planning.formation import band_width, formation_offsets, swath_width
-from gcs.planning.lanes import LanePlan, plan_lanes
+from gcs.planning.lanes import LanePlan, field_height, fitted_spacing, plan_lanes
 from gcs.planning.plan import (
     ApfParams,
     DronePlan,
@@ -271,10 +276,11 @@ def build_obstacles(field: Field, clearance: float) -> Obstacles:
     )
 
 
-def apf_config(params: PlanParams) -> ApfConfig:
-    """The APF configuration for a plan's parameters (preset applied)."""
+def apf_config(params: PlanParams, spacing: float | None = None) -> ApfConfig:
+    """The APF configuration for a plan's parameters (preset applied); ``spacing``: of the
+    neighbours' slots (default one swath)."""
     apf = effective_apf(params)
-    spacing = params.swath  # neighbours' slots are one swath apart
+    spacing = params.swath if spacing is None else spacing
     if spacing <= apf.separation * 1.05:
         raise PlanningError(
             f"spray radius {params.spray_radius} m puts neighbouring drones {spacing:.2f} m "
@@ -784,15 +790,18 @@ def spray_flags(
         & (vx_lane * direction[:, None] >= 0.9 * speed)
         & (speed > min_speed)
     )
+    # the swaths' designed overlap (PlanParams.swath_overlap_m): a line the previous band
+    # sprayed reaches that far (half of it) into the next band's strip, and is still stale
+    overlap = max(0.0, 2 * radius - float(np.diff(np.sort(lateral)).min())) if n > 1 else 0.0
     fresh_ok = (
         np.minimum(line + radius, fresh[j, 1][:, None])
         - np.maximum(line - radius, fresh[j, 0][:, None])
-        > 0.1 * radius
+        > 0.1 * radius + overlap / 2
     )
     stale = ok & ~fresh_ok
     if stale.any():
         fresh_ok[stale] = _other_band_misses(
-            np.nonzero(stale), x, line, fresh[j, 0], lanes, lateral, sprayable, radius
+            np.nonzero(stale), x, line, fresh[j, 0], lanes, lateral, sprayable, radius, overlap
         )
     ok &= fresh_ok
     if ok.any():  # the region test only where the lane rule lets the pump on
@@ -819,6 +828,7 @@ def _other_band_misses(
     lateral: np.ndarray,
     sprayable: shapely.Geometry,
     radius: float,
+    designed_overlap: float = 0.0,
 ) -> np.ndarray:
     """For samples ``idx`` (sample, drone) whose swath lies in the strip another band sprays
     (the band below ``fresh_lo``, the flush last band's overlap): whether, at the sample's
@@ -828,7 +838,7 @@ def _other_band_misses(
     other_centre = fresh_lo[ks] - lanes.band_width / 2  # (S,)
     mine = line[ks, ds]  # (S,)
     others = other_centre[:, None] + lateral[None, :]  # (S, N)
-    overlap = 2 * radius - np.abs(others - mine[:, None]) > 0.1 * radius
+    overlap = 2 * radius - np.abs(others - mine[:, None]) > 0.1 * radius + designed_overlap
     pts = lanes.from_lane_frame(np.stack([np.broadcast_to(x[ks, ds][:, None], others.shape),
                                           others], axis=-1))  # fmt: skip
     flat = pts.reshape(-1, 2)
@@ -1062,14 +1072,24 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     check_dose(params)
     apf = effective_apf(params)
     swath = swath_width(params.spray_radius)
-    offsets = formation_offsets(params.drones, swath)
     heading = None if params.lane_heading_deg is None else math.radians(params.lane_heading_deg)
+    spacing, inset = swath, 0.0
+    if params.swath_overlap_m > 0:
+        if params.swath_overlap_m >= 0.5 * swath:
+            raise PlanningError(
+                f"a swath overlap of {params.swath_overlap_m:g} m is half or more of the "
+                f"{swath:g} m swath: every strip would be sprayed twice"
+            )
+        height = field_height(field.boundary, heading, params.headland)
+        spacing, inset = fitted_spacing(height, swath, params.swath_overlap_m)
+    offsets = formation_offsets(params.drones, spacing)
     lanes = plan_lanes(
         field.boundary,
-        band_width(params.drones, swath),
+        band_width(params.drones, spacing),
         heading,
         params.headland,
         line_offsets=offsets[:, 1],
+        inset=inset,
     )
     if not lanes.lanes:
         raise PlanningError("the field yields no lanes for this formation")
@@ -1077,7 +1097,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     fwd, left = np.array([c, s]), np.array([-s, c])
     slot_off = offsets[:, 0:1] * fwd + offsets[:, 1:2] * left  # (N, 2) ENU
     obs = build_obstacles(field, apf.clearance)
-    cfg = apf_config(params)
+    cfg = apf_config(params, spacing)
     run_in = params.speed**2 / (2 * PROFILE_SHARE * params.max_accel)
     if params.headland > 0:
         run_in = min(run_in, params.headland)  # a headland means: stay inside the field

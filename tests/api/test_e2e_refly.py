@@ -1,6 +1,13 @@
 """Gap re-fly at run time (#9), over REST with gcs.sim vehicles: a vehicle's tank runs dry
 mid-lane, the main passes end with its share half flown, and the service re-flies what the
-as-applied map shows missed with the vehicle that still has spray, until missed ≤ 0.1 %."""
+as-applied map shows missed with the vehicle that still has spray, until missed ≤ 0.1 %.
+
+The plan lays its swaths 0.1 m over each other (``swath_overlap_m``; 19.5 m across takes four
+5 m swaths 4.87 m apart, the outer ones 5 cm past the edges): without it the flown vehicles'
+reported cross-track noise (3 cm σ) left slivers along every boundary between two passes,
+0.7–0.9 % of this field, that no re-fly leg can close. Local runs (2 vehicles, 3×): missed
+0.0–0.055 % after the re-fly, over-sprayed 2.2–4.3 % (the overlap is 1.5 % of it).
+"""
 
 from __future__ import annotations
 
@@ -8,8 +15,9 @@ import time
 
 
 def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
-    """A 40 m × 20 m field, 2 vehicles, re-fly to 0.1 %; vehicle 0 runs dry 12 mission s
-    into its share. Returns the mission id and the vehicle ids."""
+    """A 40 m × 19.5 m field, 2 vehicles, swaths overlapping by 0.1 m, re-fly to 0.1 % over
+    missed regions of 0.5 m² or more; vehicle 0 runs dry 12 mission s into its share. Returns
+    the mission id and the vehicle ids."""
     lat, lon = gcs.fleet.config.home_of(0)
     field = gcs.post(
         "/fields",
@@ -17,16 +25,21 @@ def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
             "name": "refly",
             "local": {
                 "origin": {"lon": lon, "lat": lat},
-                "exterior": [[0, 5], [40, 5], [40, 25], [0, 25]],
+                "exterior": [[0, 5], [40, 5], [40, 24.5], [0, 24.5]],
             },
         },
     )
-    params = {"drones": 2, "spray_radius": 2.5, "speed": 4.0}
+    params = {"drones": 2, "spray_radius": 2.5, "speed": 4.0, "swath_overlap_m": 0.1}
     plan = gcs.post("/plans", {"field_id": field["id"], "params": params})
     ids = [v["id"] for v in gcs.get("/vehicles")]
     mission = gcs.post(
         "/missions",
-        {"plan_id": plan["id"], "vehicle_ids": ids, "refly_target_missed_pct": 0.1},
+        {
+            "plan_id": plan["id"],
+            "vehicle_ids": ids,
+            "refly_target_missed_pct": 0.1,
+            "refly_min_area_m2": 0.5,
+        },
     )
     mid = mission["id"]
     gcs.post(f"/missions/{mid}/start", status=202)
@@ -70,10 +83,11 @@ def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> 
     # the gap is vehicle 0's unflown share: flown by vehicle 1, the one with spray left
     assert first["vehicles"] == [ids[1]], rounds
     assert first["missed_before_pct"] > 5.0 and first["closable_before_m2"] > 100.0, rounds
-    # Every missed region a leg can close is closed: what is left of the missed area is
-    # slivers between neighbouring swaths (tracking error), below the re-fly's width rule.
+    # Every missed region a leg can close is closed, and the target is met: the overlap
+    # leaves no sliver between two passes, the re-fly closes the dry vehicle's share.
     assert rounds[-1]["closable_after_m2"] <= 0.001 * report["sprayable_m2"], rounds
-    assert report["missed_pct"] <= 3.0, (report["missed_pct"], rounds)
+    assert report["missed_pct"] <= 0.1, (report["missed_pct"], rounds)
+    assert report["over_sprayed_pct"] <= 6.0, report["over_sprayed_pct"]
     assert rounds[-1]["missed_after_pct"] == round(report["missed_pct"], 3)
     events = _events(gcs, mid)
     assert any(t.startswith("gap re-fly 1:") and ids[1] in t for t in events), events

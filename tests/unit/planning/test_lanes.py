@@ -7,7 +7,7 @@ from shapely import affinity
 from shapely.geometry import Polygon, box
 
 from gcs.planning.field import FieldError
-from gcs.planning.lanes import longest_edge_heading, plan_lanes
+from gcs.planning.lanes import field_height, fitted_spacing, longest_edge_heading, plan_lanes
 
 
 def lane_lines(plan):
@@ -73,3 +73,36 @@ def test_every_part_of_a_concave_field_is_in_some_lane_band() -> None:
 def test_headland_that_eats_the_field_is_an_error() -> None:
     with pytest.raises(FieldError, match="headland"):
         plan_lanes(box(0, 0, 10, 10), 15.0, headland=6.0)
+
+
+@pytest.mark.parametrize("height", [4.0, 19.5, 20.0, 22.0, 29.4, 31.7, 90.0])
+@pytest.mark.parametrize("overlap", [0.05, 0.1, 0.3])
+def test_fitted_spacing_covers_the_width_with_at_least_the_overlap(height, overlap) -> None:
+    """m lines s apart, the outer swaths hanging overlap/2 past each edge: every point of
+    the width under a swath, neighbours overlapping by ≥ overlap, and no line more than
+    needed (one line fewer would leave them less)."""
+    swath = 5.0
+    s, inset = fitted_spacing(height, swath, overlap)
+    assert s <= swath - overlap + 1e-9
+    if height + overlap - swath <= 0.05:  # one line, centred
+        return
+    m = round((height + overlap - swath) / s) + 1
+    first = swath / 2 - overlap / 2
+    lines = first + s * np.arange(m)
+    assert lines[-1] == pytest.approx(height - first)  # flush at the far edge too
+    assert m == 2 or (height + overlap - swath) / (m - 2) > swath - overlap + 0.05 / (m - 2)
+    # plan_lanes tiles the width less the inset at each side: exactly m lines' worth
+    assert height - 2 * inset == pytest.approx(m * s)
+
+
+def test_plan_lanes_with_an_inset_puts_the_flush_band_on_the_others_lines() -> None:
+    """22 m across, 2 lines a band: 5 lines 4.28 m apart need 3 bands; the last laid flush
+    shares a line with the second, which its drone keeps off (not fresh)."""
+    s, inset = fitted_spacing(22.0, 5.0, 0.1)
+    offsets = np.array([s / 2, -s / 2])
+    lp = plan_lanes(box(0, 0, 40, 22), 2 * s, 0.0, line_offsets=offsets, inset=inset)
+    ys = sorted({round(float(ln.start[1]) + o, 6) for ln in lp.lanes for o in offsets})
+    assert len(ys) == 5  # the flush band's lower line is the second band's upper one
+    assert np.allclose(np.diff(ys), s)
+    assert ys[0] == pytest.approx(2.45) and ys[-1] == pytest.approx(22 - 2.45)
+    assert field_height(box(0, 0, 40, 22), 0.0) == pytest.approx(22.0)

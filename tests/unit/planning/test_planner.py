@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon, box
 
+from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import planner as planner_module
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
@@ -431,6 +432,45 @@ def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
     m = dosed.metrics
     assert m.predicted_missed_pct < 0.95 and m.predicted_over_sprayed_pct < 0.8, m
     assert slowest_spraying(plan_field(field, PlanParams(**kw))) < 0.5
+
+
+@pytest.mark.parametrize(("height", "overlap"), [(20.0, 0.0), (19.5, 0.1)])
+def test_a_swath_overlap_leaves_no_sliver_where_the_drones_stray_off_their_lines(
+    height: float, overlap: float
+) -> None:
+    """Two drones, 5 m swaths: one flown 5 cm north of its lines, the other 5 cm south (the
+    reported-position noise of a flown mission) leaves slivers between them without an
+    overlap; with 0.1 m (lines 4.87 m apart over 19.5 m, the outer swaths 5 cm past the
+    edges) nothing is missed, and the overlap is what is sprayed twice."""
+    field = Field(boundary=box(0, 5, 40, 5 + height), origin=(8.5, 47.4))
+    params = PlanParams(drones=2, spray_radius=2.5, speed=4.0, swath_overlap_m=overlap)
+    plan = plan_field(field, params)
+    check_invariants(field, plan)
+    lateral = sorted(d.offset[1] for d in plan.drones)
+    assert lateral[1] - lateral[0] == pytest.approx(5.0 if overlap == 0 else 14.6 / 3)
+    grid = CoverageGrid.from_region(field.sprayable(), 0.1)
+    trs = plan.trajectories()
+    exact = figures(
+        grid, passes_per_cell(grid, [t.position for t in trs], [t.spray for t in trs], 2.5)
+    )
+    stray = []
+    for i, tr in enumerate(trs):
+        p = tr.position.copy()
+        p[:, 1] += 0.05 * (1 if plan.drones[i].offset[1] > 0 else -1)
+        stray.append(p)
+    flown = figures(grid, passes_per_cell(grid, stray, [t.spray for t in trs], 2.5))
+    assert exact.missed_pct < 0.02
+    if overlap == 0:
+        assert flown.missed_pct > 0.3  # a 10 cm sliver along the boundary between the bands
+    else:
+        assert flown.missed_pct < 0.02
+        assert 1.0 < exact.over_sprayed_pct < 2.5, exact  # 3 boundaries × 0.13 m × 40 m
+
+
+def test_a_swath_overlap_of_half_the_swath_is_refused() -> None:
+    field = Field(boundary=box(0, 0, 40, 20), origin=(8.5, 47.4))
+    with pytest.raises(PlanningError, match="half or more of the 3 m swath"):
+        plan_field(field, PlanParams(swath_overlap_m=1.5))
 
 
 def test_refly_legs_reach_between_the_close_obstacles() -> None:
