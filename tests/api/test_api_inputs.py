@@ -574,6 +574,7 @@ def test_unknown_ids_are_404_naming_the_id(api: TestClient) -> None:
         ({"apf_preset": "fancy"}, "params.apf_preset"),
         ({"warp": 9}, "params.warp"),
         ({"apf": {"a1": -1}}, "params.apf.a1"),
+        ({"swath_overlap_m": -0.1}, "params.swath_overlap_m"),
     ],
 )
 def test_plan_params_out_of_range(
@@ -615,6 +616,9 @@ def test_planning_failure_is_422_naming_params(shared: TestClient, shared_fid: s
         params = {"headland": 500}  # wider than the 60 m × 40 m field
         r = shared.post(f"{API}/plans", json={"field_id": shared_fid, "params": params}, headers=OP)
         refused(r, 422, "headland", location="params")
+        params = {"swath_overlap_m": 2.0}  # of a 3 m swath
+        r = shared.post(f"{API}/plans", json={"field_id": shared_fid, "params": params}, headers=OP)
+        refused(r, 422, "overlap of 2 m is half or more of the 3 m swath", location="params")
 
 
 def test_mission_vehicle_ids(fleet_api: TestClient) -> None:
