@@ -50,7 +50,7 @@ from gcs.mission.preflight import PreflightError
 from gcs.mission.runtime import MissionConfig, MissionRuntime, wait_for
 from gcs.mission.state import Phase
 from gcs.planning.field import Field
-from gcs.planning.gaps import RUNTIME_GAIN, FleetState, closable_missed_m2, plan_gap_refly
+from gcs.planning.gaps import FleetState, closable_missed_m2, plan_gap_refly, round_gains
 from gcs.planning.plan import Plan
 from gcs.store import NewEvent, Store
 from gcs.vehicle.link import LinkError, VehicleLink
@@ -480,16 +480,21 @@ class MissionService:
                     f"{target:g} % target"
                 )  # fmt: skip
                 break
-            g = await asyncio.to_thread(
-                plan_gap_refly,
-                am.field,
-                am.plan,
-                am.coverage.grid,
-                np.array(am.coverage.passes),
-                self.fleet_state(am),
-                cfg.refly_min_area_m2,
-                RUNTIME_GAIN / 2 ** (k - 1),  # each round sprays what the last left
-            )
+            passes, fleet = np.array(am.coverage.passes), self.fleet_state(am)
+            g, gain = None, 0.0
+            for gain in round_gains(k):  # each round sprays what the last left
+                g = await asyncio.to_thread(
+                    plan_gap_refly,
+                    am.field,
+                    am.plan,
+                    am.coverage.grid,
+                    passes,
+                    fleet,
+                    cfg.refly_min_area_m2,
+                    gain,
+                )
+                if g is not None:
+                    break
             if g is None:
                 await self._note(
                     am, f"gap re-fly: missed {before.missed_pct:.2f} % (target {target:g} %), "
@@ -524,6 +529,7 @@ class MissionService:
                 "missed_before_pct": round(before.missed_pct, 3),
                 "over_sprayed_before_pct": round(before.over_sprayed_pct, 3),
                 "predicted_missed_pct": g.plan.metrics.predicted_missed_pct,
+                "pump_gain": gain,
                 "left": g.left,
             }
             am.refly.append(entry)

@@ -21,7 +21,8 @@ on where ``RUNTIME_GAIN`` (a quarter) of the disc's sprayable part is unsprayed
 (``planner.refly_flags``), well below the plan's ``REFLY_GAIN``: a plan weighs missed and
 over-sprayed ground the same, but a re-fly runs because the operator set a missed target, and
 a gap at a lane's end or beside a detour is mostly ringed by sprayed ground. The service
-halves it each round (``gain``): what one round judged not worth a disc, the next sprays.
+halves it each round (``gain``): what one round judged not worth a disc, the next sprays; and
+a round whose gain yields no leg tries the lower ones (``round_gains``).
 
 Who flies them. Regions, largest first, each to the nearest drone (counting the legs it has
 already been given, ``refly.assign``'s cost) among those that can fly and have spray left for
@@ -78,6 +79,19 @@ from gcs.planning.planner import (
 )
 
 RUNTIME_GAIN = 0.25  # pump on along a re-fly leg where this share of the disc is unsprayed
+MIN_RUNTIME_GAIN = RUNTIME_GAIN / 16  # below it a disc sprays 60 times what it fills
+
+
+def round_gains(k: int) -> list[float]:
+    """The pump gains re-fly round ``k`` (from 1) tries, in order, until one yields a leg:
+    ``RUNTIME_GAIN / 2^(k−1)`` (each round sprays what the last judged not worth a disc), then
+    halved down to ``MIN_RUNTIME_GAIN``. A wedge of 1 m² at a lane's end fills a tenth of a
+    disc: the operator's missed target outweighs spraying the rest of that disc twice."""
+    first = RUNTIME_GAIN / 2 ** (k - 1)
+    gains = [first]
+    while gains[-1] / 2 >= MIN_RUNTIME_GAIN - 1e-12:
+        gains.append(gains[-1] / 2)
+    return gains
 
 
 @dataclass(frozen=True)

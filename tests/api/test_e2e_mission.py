@@ -3,11 +3,14 @@ tree, planned with gap re-fly, flown through the live service; all land, the as-
 coverage is within bounds, no vehicle entered the tree's clearance, separation held, and the
 report and the tlog are written.
 
-The issue asks for ≤ 1 % missed and over-sprayed. The plan predicts 0.81 % and 0.69 % (the
-service's 0.1 m map); seven flown runs gave 0.82–0.93 % missed and 0.83–1.15 % over-sprayed
-(six of seven ≤ 1 %): the re-fly leg beside the tree over the rejoining drone's swath, its
-pump switching a little late or early, and the flown tracking error. The bounds (1.5 %)
-leave room for a slower machine; the ≤ 1 % itself is not yet held in every run. The plan
+The issue asks for ≤ 1 % missed and over-sprayed. The plan predicts 0.84 % and 0.73 % (the
+service's 0.1 m map, the pump off below 1 m/s as the runtime keeps it); three flown runs gave
+1.02–1.10 % missed and 0.88–1.00 % over-sprayed. The runtime now switches the pump where the
+plan does (it ran one sample, 0.4 m, past each planned run: fewer misses, more over-spray);
+what the flight adds is mostly the slivers and overlaps the vehicles' cross-track noise (3 cm σ
+of the reported position, the estimator's wander) leaves along the 200 m of boundaries
+between neighbouring swaths laid edge to edge. The bounds (1.5 %) leave room for a slower
+machine; the ≤ 1 % missed is not held. The plan
 holds 20 l/ha with the pump scaled to ground speed; the dose is checked too. The service maps
 every position report (not a 10 Hz poll of the latest), so these are the vehicles' own
 tracks.

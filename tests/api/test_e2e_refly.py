@@ -16,8 +16,9 @@ import time
 
 def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
     """A 40 m × 19.5 m field, 2 vehicles, swaths overlapping by 0.1 m, re-fly to 0.1 % over
-    missed regions of 0.5 m² or more; vehicle 0 runs dry 12 mission s into its share. Returns
-    the mission id and the vehicle ids."""
+    missed regions of 0.25 m² or more (the wedges a pass stopped short of the field's end
+    leaves), up to 3 rounds; vehicle 0 runs dry 12 mission s into its share. Returns the
+    mission id and the vehicle ids."""
     lat, lon = gcs.fleet.config.home_of(0)
     field = gcs.post(
         "/fields",
@@ -38,7 +39,8 @@ def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
             "plan_id": plan["id"],
             "vehicle_ids": ids,
             "refly_target_missed_pct": 0.1,
-            "refly_min_area_m2": 0.5,
+            "refly_min_area_m2": 0.25,
+            "refly_max_rounds": 3,
         },
     )
     mid = mission["id"]

@@ -6,16 +6,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
+from shapely.geometry import Polygon
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import refly
 from gcs.planning.field import field_from_spec
 from gcs.planning.gaps import (
+    MIN_RUNTIME_GAIN,
+    RUNTIME_GAIN,
     FleetState,
     assign_with_spray,
     closable_missed_m2,
     litres_per_metre,
     plan_gap_refly,
+    round_gains,
 )
 from gcs.planning.plan import PlanParams
 from gcs.planning.planner import obstacle_clearance, plan_field
@@ -157,3 +162,48 @@ def test_a_lower_gain_sprays_what_a_round_left(flown) -> None:
         )
         left.append(figures(grid, after).missed_m2)
     assert left[1] < left[0], left
+
+
+def test_round_gains_halve_from_the_rounds_own_down_to_the_floor() -> None:
+    assert round_gains(1) == [RUNTIME_GAIN / 2**j for j in range(5)]
+    assert round_gains(2)[0] == RUNTIME_GAIN / 2 and round_gains(2)[-1] == MIN_RUNTIME_GAIN
+    assert round_gains(6) == [RUNTIME_GAIN / 32]  # below the floor: the round's own only
+
+
+def test_lane_end_wedges_too_thin_for_a_rounds_gain_are_flown_at_a_lower_one() -> None:
+    """Two wedges where a dry tank stopped a pass 1.5 m short of the field's end (a flown
+    case): a leg's disc there is a tenth unsprayed, under round 2's gain, so round 2 must try
+    lower gains; at one of them the leg closes both."""
+    fld = field_from_spec(
+        {
+            "name": "wedges",
+            "local": {
+                "origin": {"lon": 8.5, "lat": 47.4},
+                "exterior": [[0, 5], [40, 5], [40, 24.5], [0, 24.5]],
+            },
+        }
+    )
+    plan = plan_field(fld, PlanParams(drones=2, spray_radius=2.5, speed=4.0, swath_overlap_m=0.1))
+    grid = CoverageGrid.from_region(fld.sprayable(), 0.1)
+    ny, nx = grid.shape
+    gx, gy = np.meshgrid(grid.origin[0] + (np.arange(nx) + 0.5) * 0.1,
+                         grid.origin[1] + (np.arange(ny) + 0.5) * 0.1)  # fmt: skip
+    top = Polygon([(38.7, 14.75), (40, 14.75), (40, 13.85)])
+    wedges = shapely.union_all([top, Polygon([(38.7, 9.9), (40, 9.9), (40, 10.8)])])
+    count = np.where(shapely.contains_xy(wedges, gx, gy), 0, 1)
+    before = figures(grid, count)
+    assert 0.05 < before.missed_pct < 0.3
+    fleet = _fleet(2, left=[0.0, 5.0])
+    assert plan_gap_refly(fld, plan, grid, count, fleet, 0.25, round_gains(2)[0]) is None
+    g = next(
+        (
+            g
+            for gain in round_gains(2)
+            if (g := plan_gap_refly(fld, plan, grid, count, fleet, 0.25, gain))
+        ),
+        None,
+    )
+    assert g is not None and g.flyers == [1]
+    tr = g.plan.trajectories()[1]
+    after = count + passes_per_cell(grid, [tr.position[:, :2]], [tr.spray], 2.5)
+    assert figures(grid, after).missed_pct < 0.02
