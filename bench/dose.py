@@ -44,7 +44,7 @@ from gcs.control.closed_loop import simulate
 from gcs.coverage.live import LiveCoverage
 from gcs.planning import dose
 from gcs.planning.field import Field, load_field_spec
-from gcs.planning.gaps import FleetState, plan_gap_refly
+from gcs.planning.gaps import FleetState, plan_gap_refly, round_gains
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.planner import plan_field
 
@@ -122,9 +122,14 @@ def run_time_refly(
     t_end = max(float(tr[0][-1]) for tr in flown)
     span = t_end
     flown_rounds = 0
-    for _ in range(rounds):
+    for k in range(1, rounds + 1):
         fleet = FleetState(where, [True] * len(where), np.full(len(where), np.nan))
-        g = plan_gap_refly(field, plan, cov.grid, np.array(cov.passes), fleet)
+        passes = np.array(cov.passes)
+        g = None
+        for gain in round_gains(k):  # the service's gains: halved each round, lower if none
+            g = plan_gap_refly(field, plan, cov.grid, passes, fleet, gain=gain)
+            if g is not None:
+                break
         if g is None:
             break
         trajs = g.plan.trajectories()
