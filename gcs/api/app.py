@@ -142,7 +142,7 @@ def _plan_samples(fld: Field, p: PlanParams) -> float:
     across it, at spray speed, one sample per ``dt`` (within ~30 % of the planner's)."""
     minx, miny, maxx, maxy = fld.bounds
     across = float(np.hypot(maxx - minx, maxy - miny))
-    return (fld.area / (2 * p.spray_radius) + p.drones * across) / (p.speed * p.dt)
+    return (fld.area / (p.swath - p.swath_overlap_m) + p.drones * across) / (p.speed * p.dt)
 
 
 def _field_error(e: FieldError) -> HTTPException:

@@ -1016,6 +1016,9 @@ class MissionRuntime:
                 self._start_stream(i, now)
         for i in self._smc_t:  # the SMC's integral restarts from the resumed clock
             self._smc_t[i] = self.tau_of(i)
+        for c in self.cohorts:  # a cohort that paused settling gets its settle time again
+            if c.stage == "descend":
+                c.descend_t0 = now
         self._event(None, f"resumed at τ = {self.tau:.2f} s")
 
     def abort(self, reason: str = "operator abort") -> None:

@@ -138,6 +138,9 @@ def field_height(
     return float(rot.bounds[3] - rot.bounds[1])
 
 
+FIT_MIN_SHARE = 0.9  # lines spread evenly only if that keeps them ≥ 0.9 of (swath − overlap)
+
+
 def fitted_spacing(height: float, swath: float, overlap: float) -> tuple[float, float]:
     """Line spacing and tiling inset for lines across ``height`` whose neighbouring swaths
     overlap by at least ``overlap`` and whose outer swaths hang ``overlap``/2 past each edge.
@@ -145,19 +148,26 @@ def fitted_spacing(height: float, swath: float, overlap: float) -> tuple[float, 
     ``m`` lines from ``r − overlap/2`` inside one edge to as far inside the other are
     ``s = (height + overlap − swath)/(m − 1)`` apart, with the fewest ``m`` that makes
     ``s ≤ swath − overlap``: the remainder a field leaves over whole swaths is spread over
-    every boundary instead of one flush band's strip. The inset ``r − overlap/2 − s/2`` is
-    where the first band's edge lies inside the field (:func:`plan_lanes` tiles between the
-    insets, ``m·s``, so a last band laid flush puts its lines on the others').
+    every boundary instead of one flush band's strip; unless that puts them closer than
+    ``FIT_MIN_SHARE`` of ``swath − overlap`` (few lines), when they stay that far apart. The
+    inset ``r − overlap/2 − s/2`` is where the first band's edge lies inside the field
+    (:func:`plan_lanes` tiles between the insets, ``m·s``, so a last band laid flush puts its
+    lines on the others').
     """
     r = swath / 2
     span = height + overlap - swath  # first to last line
     step = swath - overlap
     if step <= 0:
         raise ValueError(f"an overlap of {overlap:g} m leaves no swath of {swath:g} m")
-    if span <= BAND_TOLERANCE:
+    if span <= 1e-9:
         return step, 0.0  # one line: centred by plan_lanes
-    m = 1 + math.ceil((span - BAND_TOLERANCE) / step)
+    m = 1 + math.ceil(span / step - 1e-9)
     spacing = span / (m - 1)
+    if spacing < FIT_MIN_SHARE * step:
+        # few lines: spread, the remainder would overlap every boundary by much more than
+        # asked (a field 1.1 steps wide: two lines half a step apart), so the lines stay one
+        # step apart and the last band is laid flush (or one band centred on a narrow field)
+        return step, 0.0
     return spacing, max(0.0, r - overlap / 2 - spacing / 2)
 
 

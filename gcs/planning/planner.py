@@ -1347,6 +1347,8 @@ def refly_run_in(
     run_in = (REFLY_RUN_IN_SPEED * pump_speed_floor(params)) ** 2 / (
         2.0 * PROFILE_SHARE * params.max_accel
     )
+    if params.headland > 0:
+        run_in = min(run_in, params.headland)  # a headland means: stay inside the field
     if field is None or not field.obstacles:
         return run_in, None
     keep_off = refly_keep_off(clearance) - 0.05

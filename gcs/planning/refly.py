@@ -9,7 +9,8 @@ becomes straight legs along the lane direction, flown after the main passes.
 Legs. A missed region (a connected set of grid cells, ``min_area`` m² or more and on average
 ``min_width`` m wide: a sliver along a lane edge would cost a whole swath of over-spray) is cut
 into the strips of the main passes' own lane lines (``lines``: each strip is a lane line ± r,
-so a leg's swath meets its neighbours' coverage edge to edge), or, without lines, into
+so a leg's swath meets its neighbours' coverage edge to edge; with a swath overlap it ends
+half-way to the neighbouring line), or, without lines, into
 ``⌈w / 2r⌉`` equal strips across its width ``w``; each strip's leg runs along its line over the
 strip's extent of the region, clipped to where the drone's centre may be with the pump on
 (``allowed``: field minus holes and obstacles, grown by buffers) and kept if ≥ ``min_leg`` m.
@@ -199,8 +200,16 @@ def gap_legs(
         if lines is not None and len(lines):
             # the main passes' own lane lines: a leg's swath is then exactly its lane's strip
             # and meets its neighbours' coverage edge to edge (no over-spray across lanes)
-            mids = lines[(lines > lo - spray_radius) & (lines < hi + spray_radius)]
-            strips = [(m - spray_radius, m + spray_radius, m) for m in mids]
+            # With a designed swath overlap the lines are closer than 2r: each strip ends
+            # half-way to its neighbour's line, so no missed ground gets legs on two lines.
+            every = np.sort(np.asarray(lines, float))
+            below = np.concatenate([[-np.inf], 0.5 * (every[1:] + every[:-1])])
+            above = np.concatenate([0.5 * (every[1:] + every[:-1]), [np.inf]])
+            near = (every > lo - spray_radius) & (every < hi + spray_radius)
+            strips = [
+                (max(m - spray_radius, b0), min(m + spray_radius, b1), m)
+                for m, b0, b1 in zip(every[near], below[near], above[near], strict=True)
+            ]
         else:
             m = max(1, math.ceil((hi - lo) / (2.0 * spray_radius) - 1e-9))
             width = (hi - lo) / m

@@ -5,8 +5,9 @@ as-applied map shows missed with the vehicle that still has spray, until missed 
 The plan lays its swaths 0.1 m over each other (``swath_overlap_m``; 19.5 m across takes four
 5 m swaths 4.87 m apart, the outer ones 5 cm past the edges): without it the flown vehicles'
 reported cross-track noise (3 cm σ) left slivers along every boundary between two passes,
-0.7–0.9 % of this field, that no re-fly leg can close. Local runs (2 vehicles, 3×): missed
-0.0–0.055 % after the re-fly, over-sprayed 2.2–4.3 % (the overlap is 1.5 % of it).
+0.7–0.9 % of this field, that no re-fly leg can close. Nine local runs (2 vehicles, 3×):
+missed 0.0–0.063 % after the re-fly (one to two rounds), over-sprayed 2.1–4.4 % (the overlap
+is 1.5 % of it).
 """
 
 from __future__ import annotations

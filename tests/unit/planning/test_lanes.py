@@ -75,7 +75,7 @@ def test_headland_that_eats_the_field_is_an_error() -> None:
         plan_lanes(box(0, 0, 10, 10), 15.0, headland=6.0)
 
 
-@pytest.mark.parametrize("height", [4.0, 19.5, 20.0, 22.0, 29.4, 31.7, 90.0])
+@pytest.mark.parametrize("height", [4.0, 8.89, 19.5, 20.0, 22.0, 29.4, 29.44, 31.7, 90.0])
 @pytest.mark.parametrize("overlap", [0.05, 0.1, 0.3])
 def test_fitted_spacing_covers_the_width_with_at_least_the_overlap(height, overlap) -> None:
     """m lines s apart, the outer swaths hanging overlap/2 past each edge: every point of
@@ -83,26 +83,36 @@ def test_fitted_spacing_covers_the_width_with_at_least_the_overlap(height, overl
     needed (one line fewer would leave them less)."""
     swath = 5.0
     s, inset = fitted_spacing(height, swath, overlap)
-    assert s <= swath - overlap + 1e-9
-    if height + overlap - swath <= 0.05:  # one line, centred
+    assert s <= swath - overlap + 1e-9  # at least the overlap asked, never a little less
+    if inset == 0.0:  # one line, or too few to spread: one step apart, the last band flush
+        assert s == pytest.approx(swath - overlap)
         return
     m = round((height + overlap - swath) / s) + 1
     first = swath / 2 - overlap / 2
     lines = first + s * np.arange(m)
     assert lines[-1] == pytest.approx(height - first)  # flush at the far edge too
-    assert m == 2 or (height + overlap - swath) / (m - 2) > swath - overlap + 0.05 / (m - 2)
+    assert m == 2 or (height + overlap - swath) / (m - 2) > swath - overlap
+    assert s >= 0.9 * (swath - overlap)  # spread only where that costs little
     # plan_lanes tiles the width less the inset at each side: exactly m lines' worth
     assert height - 2 * inset == pytest.approx(m * s)
 
 
 def test_plan_lanes_with_an_inset_puts_the_flush_band_on_the_others_lines() -> None:
-    """22 m across, 2 lines a band: 5 lines 4.28 m apart need 3 bands; the last laid flush
+    """24 m across, 2 lines a band: 5 lines 4.775 m apart need 3 bands; the last laid flush
     shares a line with the second, which its drone keeps off (not fresh)."""
-    s, inset = fitted_spacing(22.0, 5.0, 0.1)
+    s, inset = fitted_spacing(24.0, 5.0, 0.1)
+    assert s == pytest.approx(4.775)
     offsets = np.array([s / 2, -s / 2])
-    lp = plan_lanes(box(0, 0, 40, 22), 2 * s, 0.0, line_offsets=offsets, inset=inset)
+    lp = plan_lanes(box(0, 0, 40, 24), 2 * s, 0.0, line_offsets=offsets, inset=inset)
     ys = sorted({round(float(ln.start[1]) + o, 6) for ln in lp.lanes for o in offsets})
     assert len(ys) == 5  # the flush band's lower line is the second band's upper one
     assert np.allclose(np.diff(ys), s)
-    assert ys[0] == pytest.approx(2.45) and ys[-1] == pytest.approx(22 - 2.45)
-    assert field_height(box(0, 0, 40, 22), 0.0) == pytest.approx(22.0)
+    assert ys[0] == pytest.approx(2.45) and ys[-1] == pytest.approx(24 - 2.45)
+    assert field_height(box(0, 0, 40, 24), 0.0) == pytest.approx(24.0)
+
+
+def test_a_field_few_lines_wide_keeps_its_lines_one_step_apart() -> None:
+    """40 m × 4 m, 3 m swaths, 0.1 m overlap: spread evenly, two lines would be 1.1 m apart
+    (every boundary sprayed 1.9 m twice); they stay 2.9 m apart instead."""
+    assert fitted_spacing(4.0, 3.0, 0.1) == (pytest.approx(2.9), 0.0)
+    assert fitted_spacing(3.0, 3.0, 0.1) == (pytest.approx(2.9), 0.0)  # one line
