@@ -49,6 +49,16 @@ def test_a_tall_gap_gets_one_leg_per_lane_strip_and_legs_are_clipped() -> None:
         assert allowed.buffer(1e-6).contains(shapely.LineString([lg.start, lg.end]))
 
 
+def test_with_overlapping_swaths_a_gap_gets_a_leg_on_one_line_only() -> None:
+    """Lines 2.8 m apart with a 2 m radius (swaths overlapping by 1.2 m): a gap 5.0–5.55 m
+    across is within both the 4.2 and the 7.0 line's reach, but on the 4.2 line's side of the
+    half-way line, so only that line gets a leg (strips of line ± r gave both)."""
+    grid, count = _grid_with_gap(box(5, 5.0, 12, 5.55))
+    lines = np.array([1.4, 4.2, 7.0, 9.8])
+    legs = refly.gap_legs(grid, count, 0.0, 2.0, box(0, 0, 20, 12), lines=lines, min_width=0.3)
+    assert {round(float(lg.start[1]), 3) for lg in legs} == {4.2}
+
+
 def test_slivers_and_specks_are_left_alone() -> None:
     grid, count = _grid_with_gap(box(2, 5.9, 18, 6.1))  # 16 m long, 0.2 m wide
     assert refly.gap_legs(grid, count, 0.0, 1.5, box(0, 0, 20, 12)) == []
