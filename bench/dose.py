@@ -44,7 +44,7 @@ from gcs.control.closed_loop import simulate
 from gcs.coverage.live import LiveCoverage
 from gcs.planning import dose
 from gcs.planning.field import Field, load_field_spec
-from gcs.planning.gaps import FleetState, plan_gap_refly, round_gains
+from gcs.planning.gaps import FleetState, plan_gap_refly_round
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.planner import plan_field
 
@@ -124,12 +124,7 @@ def run_time_refly(
     flown_rounds = 0
     for k in range(1, rounds + 1):
         fleet = FleetState(where, [True] * len(where), np.full(len(where), np.nan))
-        passes = np.array(cov.passes)
-        g = None
-        for gain in round_gains(k):  # the service's gains: halved each round, lower if none
-            g = plan_gap_refly(field, plan, cov.grid, passes, fleet, gain=gain)
-            if g is not None:
-                break
+        g, _ = plan_gap_refly_round(field, plan, cov.grid, np.array(cov.passes), fleet, k)
         if g is None:
             break
         trajs = g.plan.trajectories()

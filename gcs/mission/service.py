@@ -50,7 +50,7 @@ from gcs.mission.preflight import PreflightError
 from gcs.mission.runtime import MissionConfig, MissionRuntime, wait_for
 from gcs.mission.state import Phase
 from gcs.planning.field import Field
-from gcs.planning.gaps import FleetState, closable_missed_m2, plan_gap_refly, round_gains
+from gcs.planning.gaps import FleetState, closable_missed_m2, plan_gap_refly_round
 from gcs.planning.plan import Plan
 from gcs.store import NewEvent, Store
 from gcs.vehicle.link import LinkError, VehicleLink
@@ -480,21 +480,16 @@ class MissionService:
                     f"{target:g} % target"
                 )  # fmt: skip
                 break
-            passes, fleet = np.array(am.coverage.passes), self.fleet_state(am)
-            g, gain = None, 0.0
-            for gain in round_gains(k):  # each round sprays what the last left
-                g = await asyncio.to_thread(
-                    plan_gap_refly,
-                    am.field,
-                    am.plan,
-                    am.coverage.grid,
-                    passes,
-                    fleet,
-                    cfg.refly_min_area_m2,
-                    gain,
-                )
-                if g is not None:
-                    break
+            g, gain = await asyncio.to_thread(
+                plan_gap_refly_round,
+                am.field,
+                am.plan,
+                am.coverage.grid,
+                np.array(am.coverage.passes),
+                self.fleet_state(am),
+                k,  # each round sprays what the last left
+                cfg.refly_min_area_m2,
+            )
             if g is None:
                 await self._note(
                     am, f"gap re-fly: missed {before.missed_pct:.2f} % (target {target:g} %), "

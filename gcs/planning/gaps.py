@@ -227,6 +227,25 @@ def _split(group: list[refly.Leg], most: float) -> list[list[refly.Leg]]:
     return pieces
 
 
+def plan_gap_refly_round(
+    fld: Field,
+    base: Plan,
+    grid: CoverageGrid,
+    passes: np.ndarray,
+    fleet: FleetState,
+    k: int,
+    min_area_m2: float = 1.0,
+) -> tuple[GapRefly | None, float]:
+    """Re-fly round ``k``: the plan of the first of ``round_gains(k)`` that yields one (None
+    if none does), and that gain."""
+    gain = RUNTIME_GAIN
+    for gain in round_gains(k):
+        g = plan_gap_refly(fld, base, grid, passes, fleet, min_area_m2, gain)
+        if g is not None:
+            return g, gain
+    return None, gain
+
+
 def plan_gap_refly(
     fld: Field,
     base: Plan,

@@ -203,8 +203,9 @@ def gap_legs(
             # With a designed swath overlap the lines are closer than 2r: each strip ends
             # half-way to its neighbour's line, so no missed ground gets legs on two lines.
             every = np.sort(np.asarray(lines, float))
-            below = np.concatenate([[-np.inf], 0.5 * (every[1:] + every[:-1])])
-            above = np.concatenate([0.5 * (every[1:] + every[:-1]), [np.inf]])
+            half_way = 0.5 * (every[1:] + every[:-1])
+            below = np.concatenate([[-np.inf], half_way])
+            above = np.concatenate([half_way, [np.inf]])
             near = (every > lo - spray_radius) & (every < hi + spray_radius)
             strips = [
                 (max(m - spray_radius, b0), min(m + spray_radius, b1), m)
@@ -479,14 +480,12 @@ def fly_legs(
         if length < 1e-6:
             continue
         u = (q - p) / length
-        spray = span is not None
-        _, s, v, a = trapezoid(length, speed if spray else (transit_speed or speed), accel, dt)
+        top = speed if span is not None else (transit_speed or speed)
+        _, s, v, a = trapezoid(length, top, accel, dt)
         s, v, a = s[1:], v[1:], a[1:]  # the first sample is the previous piece's last
-        on = v > 0.2
-        if span is None:
-            on[:] = False
-        else:
-            on &= (s >= span[0] - 1e-9) & (s <= span[1] + 1e-9)
+        on = np.zeros(len(s), bool)
+        if span is not None:
+            on = (v > 0.2) & (s >= span[0] - 1e-9) & (s <= span[1] + 1e-9)
         straight = (p + s[:, None] * u, v[:, None] * u, a[:, None] * u, on)
         chunks.append((*straight, np.zeros(len(s), bool)))
     if not chunks:

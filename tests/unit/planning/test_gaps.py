@@ -20,6 +20,7 @@ from gcs.planning.gaps import (
     closable_missed_m2,
     litres_per_metre,
     plan_gap_refly,
+    plan_gap_refly_round,
     round_gains,
 )
 from gcs.planning.plan import PlanParams
@@ -195,15 +196,8 @@ def test_lane_end_wedges_too_thin_for_a_rounds_gain_are_flown_at_a_lower_one() -
     assert 0.05 < before.missed_pct < 0.3
     fleet = _fleet(2, left=[0.0, 5.0])
     assert plan_gap_refly(fld, plan, grid, count, fleet, 0.25, round_gains(2)[0]) is None
-    g = next(
-        (
-            g
-            for gain in round_gains(2)
-            if (g := plan_gap_refly(fld, plan, grid, count, fleet, 0.25, gain))
-        ),
-        None,
-    )
-    assert g is not None and g.flyers == [1]
+    g, gain = plan_gap_refly_round(fld, plan, grid, count, fleet, 2, 0.25)
+    assert g is not None and g.flyers == [1] and gain < round_gains(2)[0]
     tr = g.plan.trajectories()[1]
     after = count + passes_per_cell(grid, [tr.position[:, :2]], [tr.spray], 2.5)
     assert figures(grid, after).missed_pct < 0.02
