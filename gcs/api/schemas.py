@@ -96,8 +96,7 @@ class ApiPlanParams(PlanParams):
         None,
         gt=0,
         le=20,
-        description="pump off beyond this cross-track error [m]; default r/2, 0.3·r with "
-        "gap re-fly (a clean gap is re-flown on the line, a sliver is not)",
+        description="pump off beyond this cross-track error [m]; default r/2",
     )
     min_spray_on: float = Field(0.5, ge=0, le=600, description="shortest pump-on interval [s]")
     dt: float = Field(0.1, ge=0.02, le=1.0, description="sample step of the trajectories [s]")

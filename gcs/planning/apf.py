@@ -121,6 +121,7 @@ class ApfConfig:
     ambiguity: float = 0.02  # rad
     use_loop: bool = True
     repel_all: bool = False  # the paper's reading: every drone in a zone is repelled
+    bypass_speed: float = float("inf")  # m/s: a blocked drone's limit (planner.fly_windows)
 
 
 @dataclass(frozen=True)
@@ -340,16 +341,22 @@ def step(
     obstacles: Obstacles,
     cfg: ApfConfig,
     dt: float,
+    speed_limit: np.ndarray | None = None,
 ) -> np.ndarray:
     """Advance every drone by ``dt``; returns the acceleration applied (B, N, 2).
 
-    ``goal`` and ``goal_velocity`` are (B, N, 2), or (N, 2) for a batch of one. Terms that
+    ``goal`` and ``goal_velocity`` are (B, N, 2), or (N, 2) for a batch of one;
+    ``speed_limit`` (B, N) or (N,), where given, limits each drone's commanded speed under
+    ``v_max`` (it gets there within ``a_max``, as to any command). Terms that
     cannot act (no drone in any zone, no pair within reach) are skipped: this runs for every
     sample of every APF window.
     """
     p = state.p
     goal = goal.reshape(p.shape)
     goal_velocity = goal_velocity.reshape(p.shape)
+    v_lim = np.full(p.shape[:-1], cfg.v_max)
+    if speed_limit is not None:
+        v_lim = np.minimum(v_lim, np.reshape(speed_limit, p.shape[:-1]))
     if USE_JIT and (jit := _jit()) is not None:
         f = np.ascontiguousarray
         state.p, state.v, acc = jit.step_compiled(
@@ -357,7 +364,7 @@ def step(
             f(goal_velocity, float), f(obstacles.centers.reshape(-1, 2), float),
             f(obstacles.radii, float), f(obstacles._edges, float), f(obstacles._owner, np.int64),
             f(obstacles._centroids, float), float(obstacles.poly_clearance), _packed(cfg),
-            cfg.use_loop, float(dt),
+            cfg.use_loop, float(dt), f(v_lim, float),
         )  # fmt: skip
         return acc
     e = goal - p
@@ -412,7 +419,7 @@ def step(
     v_pull = v_pull * np.minimum(1.0, arrive / np.maximum(pull, 1e-12))
     v_cmd = goal_velocity + v_pull + cfg.gain * f_push
     speed = np.sqrt((v_cmd * v_cmd).sum(axis=-1))[..., None]
-    v_cmd = v_cmd * np.minimum(1.0, cfg.v_max / np.maximum(speed, 1e-12))
+    v_cmd = v_cmd * np.minimum(1.0, v_lim[..., None] / np.maximum(speed, 1e-12))
 
     pair_brake = _pair_brake(p, cfg, dt) if n > 1 else None
     obstacle_brake = _obstacle_brake(d, nrm, cfg, dt) if d is not None and d.size else None

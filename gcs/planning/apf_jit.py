@@ -225,9 +225,11 @@ def step_compiled(
     cfg,
     use_loop,
     dt,
+    v_lim,
 ):
     """One APF step (see :func:`gcs.planning.apf.step`); ``cfg`` the float gains of
-    :func:`pack`. Returns (p, v, acceleration); ``side`` is updated in place."""
+    :func:`pack`, ``v_lim`` (B, N) each drone's own limit of its commanded speed under
+    ``v_max``. Returns (p, v, acceleration); ``side`` is updated in place."""
     a1, a2, r_p, bgain, rho0, mu, loop_floor = (
         cfg[0],
         cfg[1],
@@ -378,7 +380,7 @@ def step_compiled(
             cx = gvel[b, i, 0] + px * k + gain * f_push[b, i, 0]
             cy = gvel[b, i, 1] + py * k + gain * f_push[b, i, 1]
             sp = math.sqrt(cx * cx + cy * cy)
-            k = min(1.0, v_max / max(sp, 1e-12))
+            k = min(1.0, min(v_max, v_lim[b, i]) / max(sp, 1e-12))
             v_cmd[b, i, 0] = cx * k
             v_cmd[b, i, 1] = cy * k
     a_brake = brake_fraction * a_max
@@ -595,10 +597,12 @@ def fly_windows_loop(
     cfg,
     use_loop,
     dt,
+    v_blocked,
 ):
     """``planner.fly_windows``' loop, compiled: every window at once until each is back on
-    its slots. Returns the records (K, B[, N, 2]) of s, positions, velocities and
-    accelerations, each window's last step (−1: stuck), and the final s and positions."""
+    its slots; a drone whose slot is blocked commands no more than ``v_blocked``. Returns the
+    records (K, B[, N, 2]) of s, positions, velocities and accelerations, each window's last
+    step (−1: stuck), and the final s and positions."""
     nb, n = len(s0), slot_off.shape[0]
     last = route_xy.shape[0] - 1
     m = len(radii) + len(owner)
@@ -626,6 +630,7 @@ def fly_windows_loop(
     goal = np.zeros((nb, n, 2))
     gvel = np.zeros((nb, n, 2))
     blocked = np.zeros((nb, n), np.bool_)
+    v_lim = np.full((nb, n), np.inf)
     steps = 0
     for k_out in range(max_steps):
         for b in range(nb):
@@ -636,6 +641,7 @@ def fly_windows_loop(
                 if want > goal_idx[b, i]:
                     goal_idx[b, i] = want
                 blocked[b, i] = goal_idx[b, i] > k
+                v_lim[b, i] = v_blocked if blocked[b, i] else np.inf
                 for c in range(2):
                     if blocked[b, i]:
                         goal[b, i, c] = route_xy[goal_idx[b, i], c] + slot_off[i, c]
@@ -645,7 +651,7 @@ def fly_windows_loop(
                         gvel[b, i, c] = sdot[b] * tan[b, c]
         p, v, acc = step_compiled(
             p, v, side, goal, gvel, centers, radii, edges, owner, centroids,
-            poly_clearance, cfg, use_loop, dt,
+            poly_clearance, cfg, use_loop, dt, v_lim,
         )  # fmt: skip
         finished = np.zeros(nb, np.bool_)
         for b in range(nb):

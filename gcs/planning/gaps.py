@@ -295,7 +295,8 @@ def plan_gap_refly(
         if math.isnan(left_l) or left_l >= sum(lg.length for lg in every) * litres_per_metre(base):
             attempts.append([every if i == best else [] for i in range(n)])
     sep_need = effective_apf(params).separation
-    for share in attempts:
+    while attempts:
+        share = attempts.pop(0)
         flyers = [i for i in range(n) if share[i]]
         try:
             firsts = [_first_leg(share[i], where[i]) for i in flyers]
@@ -332,6 +333,11 @@ def plan_gap_refly(
         flags = drop_short_runs(flags, math.ceil(params.min_spray_on / params.dt))
         if not flags.any():
             return None  # no leg where its disc would land on enough unsprayed ground
+        if idle := [i for i in flyers if not flags[:, i].any()]:
+            # a vehicle whose pump never comes on (an earlier leg sprays what its legs were
+            # cut for, or their discs would spray more ground twice than they fill) stays
+            attempts.insert(0, [[] if i in idle else share[i] for i in range(n)])
+            continue
         fly_pos = pos[:, flyers]
         clear = float(obstacle_clearance(fld, fly_pos).min()) if fld.obstacles else math.inf
         sep = closest_pair(fly_pos)[0]

@@ -56,6 +56,12 @@ class ApfParams(BaseModel):
     separation_rho: float = Field(1.5, gt=0, description="inter-drone repulsion reach [m]")
     b_sep: float = Field(3.0, ge=0, description="inter-drone repulsion gain [m/s]")
     formation_mass: float = Field(1.0, gt=0, description="m_p in v = F/m_p·δ (scales gains)")
+    bypass_radius: float = Field(
+        4.0,
+        ge=0,
+        description="a drone whose lane an obstacle blocks, and the formation with it, goes "
+        "round it no faster than it can turn on this radius (0: no limit) [m]",
+    )
 
 
 class PlanParams(BaseModel):
@@ -91,8 +97,7 @@ class PlanParams(BaseModel):
     spray_track_tolerance: float | None = Field(
         None,
         gt=0,
-        description="pump off beyond this cross-track error [m]; default r/2, 0.3·r with "
-        "gap re-fly (a clean gap is re-flown on the line, a sliver is not)",
+        description="pump off beyond this cross-track error [m]; default r/2",
     )
     min_spray_on: float = Field(0.5, ge=0, description="shortest pump-on interval [s]")
     fill_gaps: bool = Field(

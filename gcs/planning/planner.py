@@ -16,7 +16,9 @@ Pipeline (pure; no I/O):
    over route points.
 4. Formation slots: route reference + lane-frame offsets (``gcs.planning.formation``).
 5. APF (``gcs.planning.apf``; step and window loop compiled, ``gcs.planning.apf_jit``) only
-   where it can act: a window opens when any slot comes within
+   where it can act (a drone whose lane an obstacle blocks, and the formation with it, goes
+   round it at the bypass speed ``√(a_n·bypass_radius)``, so it turns close round the grown
+   obstacle rather than on the 12 m circle of 4 m/s): a window opens when any slot comes within
    an obstacle's zone (or inside the braking envelope) and closes when every drone is back on
    its slot. Outside windows the APF's output *is* the slot (zero error, feed-forward velocity,
    no force), so the windowing is exact, not an approximation, and planning stays fast.
@@ -24,7 +26,7 @@ Pipeline (pure; no I/O):
    obstacle with another following it), the reference speed is capped around that stretch
    and the route flown again (``SLOW_*``); only what still needs too much is refused.
 6. Spray on for drone i at a sample iff: its reference has reached a lane and not the next one,
-   it is inside that lane's ``x'`` span, within the track tolerance of its own line, moving
+   it is inside that lane's ``x'`` span, within the track tolerance of its own line (r/2), moving
    along the lane direction, and inside the sprayable region (field minus holes minus obstacle
    footprints, each grown by the spray-off buffer), to within ``ON_EDGE`` = 5 cm: a line along
    the field's edge is in the field, and its drone settling onto it from a few cm outside
@@ -75,6 +77,7 @@ CONVERGED_VEL = 0.02  # m/s … and this velocity error
 PUMP_SPEED_FLOOR = 0.2  # m/s: no pump below it (a drone starting or stopping)
 REFLY_RUN_IN_SPEED = 1.2  # × the pump's speed floor at a straight re-fly leg's ends
 RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the obstacle
+BYPASS_MARGIN = 4.0  # m of route each side of a blocked slot flown at the bypass speed
 COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
 REFLY_RESOLUTION = 0.25  # m: the grid the re-fly legs are planned on
 REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the APF's clearance
@@ -83,14 +86,13 @@ REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the AP
 # the same. Measured over 0.5-0.9 on the four example fields (paper, e2e, many-obstacles, L):
 # 0.7 lowered missed + over-sprayed on each (paper 2.31 -> 2.15 %, e2e 2.55 -> 2.30 %).
 REFLY_GAIN = 0.7
-# With gap re-fly the pump keeps off while a drone is more than this share of the spray
-# radius off its line (r/2 without): a detour then leaves a clean gap the full swath wide,
-# which a re-fly leg on the same line sprays once; a drone spraying 1 m off its line leaves
-# a 1 m sliver on one side that no leg can spray without over-spraying four more, and
-# over-sprays 1 m of its neighbour's strip on the other. Measured on the four example fields
-# (0.1-0.5 of r): missed + over on the e2e field 1.71 -> 1.46 % (0.2·r: 1.42 %, but its
-# missed rises), many-obstacles 3.10 -> 3.00 %, paper 2.12 -> 2.13 %, L 1.16 -> 1.16 %.
-REFLY_TRACK_SHARE = 0.3
+# The pump keeps off while a drone is more than this share of the spray radius off its line.
+# With gap re-fly it was 0.3 while a blocked drone went round at full speed, 3 m out: a clean
+# gap the full swath wide, re-flown on the line, beat a sliver. Going round close at the
+# bypass speed, the drone leaves its line for a few metres only; r/2 then does as well or
+# better (missed + over-sprayed, 0.3 -> 0.5, bypass radius 4 m: e2e 0.78 -> 0.72 %, paper
+# 1.67 -> 1.64 %, L 1.14 -> 1.12 %, many-obstacles 2.41 -> 2.34 %), so one rule serves both.
+TRACK_SHARE = 0.5
 REFLY_CONTOUR_OFFSET = 0.05  # m: contour legs run this far outside the straight legs' keep-off
 REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for another to pass
 FILL_GAIN = 0.5  # share of a spray disc unsprayed before an off-lane pump is switched on …
@@ -302,7 +304,17 @@ def apf_config(params: PlanParams, spacing: float | None = None) -> ApfConfig:
         gain=1.0 / apf.formation_mass,
         v_max=params.v_max,
         a_max=params.max_accel,
+        bypass_speed=bypass_speed(params),
     )
+
+
+def bypass_speed(params: PlanParams) -> float:
+    """How fast a drone whose lane an obstacle blocks may go round it [m/s]: the speed at
+    which it turns on ``bypass_radius`` within the profile's a_n (inf: no limit)."""
+    radius = effective_apf(params).bypass_radius
+    if radius <= 0:
+        return math.inf
+    return min(params.speed, math.sqrt(PROFILE_SHARE * params.max_accel * radius))
 
 
 @dataclass(frozen=True)
@@ -473,7 +485,10 @@ def fly_windows(
     A drone whose slot is blocked (inside an obstacle grown by the clearance) aims instead at
     a run-out beyond where its lane leaves the obstacle, so it rejoins the lane at a shallow
     angle; that goal never moves backwards, so it waits there for its slot rather than turning
-    back to meet it; and it does not hold the formation back.
+    back to meet it; and it does not hold the formation back. It commands no more than the
+    bypass speed (``bypass_speed``; the reference is slowed to it there, ``bypass_cap``): at
+    the spray speed it could turn no tighter than v²/a_n (12 m at 4 m/s), went round 3 m out
+    from the grown obstacle and met its line again 10 m past it, leaving a gap a swath wide.
     """
     b_count, n = len(windows), slot_off.shape[0]
     if b_count == 0:
@@ -501,7 +516,7 @@ def fly_windows(
             CONVERGED_POS, CONVERGED_VEL, int(max_seconds / dt),
             f(obs.centers.reshape(-1, 2), float), f(obs.radii, float), f(obs._edges, float),
             f(obs._owner, np.int64), f(obs._centroids, float), float(obs.poly_clearance),
-            apf._packed(cfg), cfg.use_loop, float(dt),
+            apf._packed(cfg), cfg.use_loop, float(dt), float(cfg.bypass_speed),
         )  # fmt: skip
         if (done_at < 0).any():
             _stuck(int(np.argmax(done_at < 0)), s_fin, p_fin, route, slot_off, obs)
@@ -523,7 +538,7 @@ def fly_windows(
         goal = np.where(blocked[..., None], route.xy[goal_idx] + slot_off[None], slot)
         slot_vel = (sdot[:, None] * tan)[:, None, :]
         gvel = np.where(blocked[..., None], 0.0, slot_vel)
-        acc = step(state, goal, gvel, obs, cfg, sub)
+        acc = step(state, goal, gvel, obs, cfg, sub, np.where(blocked, cfg.bypass_speed, np.inf))
         behind = np.einsum("bnk,bk->bn", goal - state.p, tan) + (sdot * sub)[:, None]
         lag = np.where(blocked, -np.inf, behind).max(axis=1)
         g = np.clip((max_lag - lag) / (max_lag - free_lag), 0.0, 1.0)
@@ -706,8 +721,8 @@ def fly_slowing_where_needed(
     whole route flown again, the cap lowered each round; what still needs too much is left
     to the plan's own check, which refuses it.
     """
-    cap = np.full(len(route.s), np.inf)
-    v = speed_profile(route, params.speed, params.max_accel)
+    cap = bypass_cap(route, slot_off, obs, cfg)
+    v = speed_profile(route, params.speed, params.max_accel, cap)
     for attempt in range(SLOW_RETRIES + 1):
         flight = fly_formation(route, v, slot_off, obs, cfg, params.dt)
         over = (np.linalg.norm(flight.acc, axis=-1) > params.max_accel * ACCEL_SLACK).any(axis=1)
@@ -720,6 +735,25 @@ def fly_slowing_where_needed(
         cap[near] = np.minimum(cap[near], SLOW_FACTOR * v[near].max())
         v = speed_profile(route, params.speed, params.max_accel, cap)
     return flight  # pragma: no cover - the loop returns
+
+
+def bypass_cap(route: Route, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfig) -> np.ndarray:
+    """Per route sample, the reference speed cap [m/s] where a slot is blocked (and
+    ``BYPASS_MARGIN`` m either side): the bypass speed there, inf elsewhere. The blocked drone
+    goes round at that speed (``fly_windows``) and the formation with it, so it neither
+    chases its slot afterwards nor holds the others in the obstacle's zone."""
+    cap = np.full(len(route.s), np.inf)
+    if obs.count == 0 or not math.isfinite(cfg.bypass_speed):
+        return cap
+    v0 = np.full(len(route.s), cfg.bypass_speed)
+    next_free = slot_reach(route, v0, slot_off, obs, cfg, APF_STEP).next_free
+    blocked = (next_free != np.arange(len(route.s))[:, None]).any(axis=1)
+    if blocked.any():
+        ds = route.s[1] - route.s[0]
+        w = math.ceil(BYPASS_MARGIN / ds)
+        near = ndimage.binary_dilation(blocked, np.ones(2 * w + 1, bool))
+        cap[near] = cfg.bypass_speed
+    return cap
 
 
 def profile_at(
@@ -1105,9 +1139,7 @@ def plan_field(field: Field, params: PlanParams | None = None) -> Plan:
     flight = fly_slowing_where_needed(route, slot_off, obs, cfg, params)
     t, pos, vel, acc = flight.t, flight.pos, flight.vel, flight.acc
 
-    tol = params.spray_track_tolerance or params.spray_radius * (
-        REFLY_TRACK_SHARE if params.refly_gaps else 0.5
-    )
+    tol = params.spray_track_tolerance or params.spray_radius * TRACK_SHARE
     sprayable = sprayable_region(
         field, params.spray_off_buffer, params.spray_radius, params.wind_from_deg
     )
@@ -1433,7 +1465,8 @@ def with_refly(
     if sum(1 for sh in shares if sh) > 1:
         best = int(np.argmax([len(sh) for sh in shares]))
         attempts.append([legs if i == best else [] for i in range(params.drones)])
-    for share in attempts:
+    while attempts:
+        share = attempts.pop(0)
         try:
             ext = [
                 fly_refly(ends[i], share[i], transits, params, field, clearance)
@@ -1458,6 +1491,14 @@ def with_refly(
         pumps = refly_flags(
             grid, count, todo, ext, params.spray_radius, min_speed=pump_speed_floor(params)
         )
+        min_run = math.ceil(params.min_spray_on / params.dt)
+        idle = [i for i in range(params.drones) if share[i] and not _sprays(pumps[i], min_run)]
+        if idle:
+            # a drone whose pump never comes on (an earlier leg sprays what its legs were cut
+            # for, or their discs would spray more ground twice than they fill) stays put
+            if len(idle) < sum(1 for sh in share if sh):
+                attempts.insert(0, [[] if i in idle else share[i] for i in range(params.drones)])
+            continue
         for i, e in enumerate(ext):
             m, d = len(e.pos), k0 + starts[i]
             if m:
@@ -1469,9 +1510,14 @@ def with_refly(
         sep = closest_pair(p2)[0] if params.drones > 1 else math.inf
         if clear < clearance - 0.05 or sep < effective_apf(params).separation - 0.05:
             continue
-        f2 = drop_short_runs(f2, math.ceil(params.min_spray_on / params.dt))
+        f2 = drop_short_runs(f2, min_run)
         return t2, p2, v2, a2, f2, ends_k
     return t, pos, vel, acc, flags, k_end
+
+
+def _sprays(flags: np.ndarray, min_run: int) -> bool:
+    """Whether pump ``flags`` (K,) hold a run of ``min_run`` samples or more."""
+    return bool(drop_short_runs(flags[:, None], min_run).any())
 
 
 def _place(

@@ -35,11 +35,15 @@ def _run(jit: bool, seed: int, steps: int = 120) -> list[tuple[np.ndarray, ...]]
     goal = p0 + np.array([35.0, rng.uniform(-3, 3)])
     heading = rng.uniform(-0.4, 0.4) if seed % 2 else 0.0  # some goals not along x
     gvel = np.tile(rng.uniform(0, 4) * np.array([np.cos(heading), np.sin(heading)]), (b, n, 1))
+    # every other run with some drones held to their own speed limit (a blocked drone's)
+    limit = None
+    if seed % 2 == 0:
+        limit = np.where(rng.random((b, n)) < 0.5, rng.uniform(1.5, 3.0, (b, n)), np.inf)
     apf.USE_JIT = jit
     out = []
     try:
         for k in range(steps):
-            acc = step(state, goal + gvel * 0.1 * k, gvel, obs, cfg, 0.1)
+            acc = step(state, goal + gvel * 0.1 * k, gvel, obs, cfg, 0.1, limit)
             out.append((state.p.copy(), state.v.copy(), acc.copy(), state.side.copy()))
     finally:
         apf.USE_JIT = True
@@ -54,6 +58,29 @@ def test_compiled_and_numpy_steps_agree(seed: int) -> None:
         np.testing.assert_allclose(v1, v2, atol=1e-9, rtol=0)
         np.testing.assert_allclose(a1, a2, atol=1e-7, rtol=0)
         np.testing.assert_array_equal(s1, s2)
+
+
+def test_a_drone_speed_limit_caps_its_command_and_is_reached_within_a_max() -> None:
+    """A drone held to 2 m/s (the planner's blocked drone) slows to it from 5 m/s at no more
+    than a_max, and holds it while chasing a goal far ahead; its neighbour does not."""
+    for jit in (True, False):
+        apf.USE_JIT = jit
+        try:
+            state = new_state(np.array([[0.0, 0.0], [0.0, 5.0]]), np.array([[5.0, 0.0]] * 2), 0)
+            none = Obstacles(centers=np.zeros((0, 2)), radii=np.zeros(0))
+            speeds, accs = [], []
+            for _ in range(60):
+                goal = state.p + np.array([40.0, 0.0])
+                acc = step(state, goal, np.zeros((2, 2)), none, ApfConfig(), 0.1,
+                           np.array([2.0, np.inf]))  # fmt: skip
+                speeds.append(np.linalg.norm(state.v.reshape(-1, 2), axis=1))
+                accs.append(np.linalg.norm(acc.reshape(-1, 2), axis=1))
+        finally:
+            apf.USE_JIT = True
+        speeds, accs = np.array(speeds), np.array(accs)
+        assert np.max(accs) <= ApfConfig().a_max * 1.001
+        assert speeds[-1, 0] == pytest.approx(2.0, abs=1e-6)
+        assert speeds[-1, 1] == pytest.approx(ApfConfig().v_max, abs=1e-6)
 
 
 def test_the_runs_compared_exercise_the_loop_force() -> None:

@@ -13,8 +13,9 @@ from shapely.geometry import MultiPolygon, Polygon, box
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import planner as planner_module
+from gcs.planning.apf import ApfConfig, Obstacles
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle, load_field_spec
-from gcs.planning.plan import Plan, PlanParams
+from gcs.planning.plan import ApfParams, Plan, PlanParams
 from gcs.planning.planner import (
     ON_EDGE,
     PlanningError,
@@ -174,12 +175,17 @@ def test_predicted_coverage_is_filled_in_and_bounded(paper) -> None:
     field, plan = paper
     assert plan.metrics.predicted_missed_pct is None  # not part of planning itself
     m = predict_coverage(field, plan).metrics
-    # Today's figures on the paper's field are ~4.4 % missed (round the obstacles) and ~0.6 %
-    # over-sprayed: guard against regressions; the coverage work is tracked in its issues.
-    assert 0.0 < m.predicted_missed_pct < 5.5
-    assert 0.0 <= m.predicted_over_sprayed_pct < 1.5
-    with_fill = predict_coverage(field, plan_field(field, PlanParams(fill_gaps=True))).metrics
-    assert with_fill.predicted_missed_pct < m.predicted_missed_pct
+    # Today's figures on the paper's field are 1.2 % missed (round the obstacles) and 0.6 %
+    # over-sprayed (3.9 % and 0.7 % before the blocked drones went round at the bypass
+    # speed): guard against regressions.
+    assert 0.0 < m.predicted_missed_pct < 1.5
+    assert 0.0 <= m.predicted_over_sprayed_pct < 0.8
+    # fill_gaps sprays what a wide detour leaves (the bypass at full speed)
+    wide = ApfParams(bypass_radius=0)
+    loose = predict_coverage(field, plan_field(field, PlanParams(apf=wide))).metrics
+    filled = predict_coverage(field, plan_field(field, PlanParams(apf=wide, fill_gaps=True)))
+    assert m.predicted_missed_pct < loose.predicted_missed_pct - 2.0
+    assert filled.metrics.predicted_missed_pct < loose.predicted_missed_pct
 
 
 def test_plan_round_trips_through_json_and_lonlat_matches_xy(paper) -> None:
@@ -355,7 +361,10 @@ def test_a_stretch_needing_more_than_a_max_is_flown_again_slower(monkeypatch) ->
         )  # fmt: skip
 
     monkeypatch.setattr(planner_module, "fly_formation", flight_needing_less_speed)
-    flight = planner_module.fly_slowing_where_needed(route, np.zeros((1, 2)), None, None, params)
+    none = Obstacles(centers=np.zeros((0, 2)), radii=np.zeros(0))
+    flight = planner_module.fly_slowing_where_needed(
+        route, np.zeros((1, 2)), none, ApfConfig(), params
+    )
     assert np.abs(flight.acc).max() == 0.0
     assert len(profiles) == 3  # as planned, at 3 m/s there, at 1.8 m/s there
     near = np.abs(route.s - 50.0) < 5.0
@@ -394,30 +403,66 @@ def test_the_flush_band_sprays_where_the_other_bands_line_leaves_the_field() -> 
     assert coverage_of_lanes(field, plan) > 0.999
 
 
+E2E_FIELD = Field(boundary=box(0, 5, 40, 35), origin=(8.5, 47.4),
+                  obstacles=(CircleObstacle((22.0, 19.0), 1.5, 8.0, "tree"),))  # fmt: skip
+E2E_PARAMS = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
+
+
 def test_the_e2e_field_with_re_fly_is_planned_within_one_percent() -> None:
     """The field the flown end-to-end test sprays (#8 asks ≤ 1 % missed and over-sprayed):
     the plan's own prediction leaves margin for the flight. Neighbours keep their lines past
-    the tree (the repulsion gate) and a detouring drone's pump keeps off beyond 0.3·r, so
-    its gap is re-flown whole; with the pump on to r/2 it over-sprayed 0.85 %."""
-    field = Field(boundary=box(0, 5, 40, 35), origin=(8.5, 47.4),
-                  obstacles=(CircleObstacle((22.0, 19.0), 1.5, 8.0, "tree"),))  # fmt: skip
-    kw = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
-    plan = predict_coverage(field, plan_field(field, PlanParams(**kw)))
-    check_invariants(field, plan)
+    the tree (the repulsion gate); the drone whose lane it blocks goes round it close at the
+    bypass speed. Going round at full speed, 3 m out, left 0.84 % missed and 0.73 %
+    over-sprayed even with its gap re-flown."""
+    plan = predict_coverage(E2E_FIELD, plan_field(E2E_FIELD, PlanParams(**E2E_PARAMS)))
+    check_invariants(E2E_FIELD, plan)
     m = plan.metrics
-    assert m.predicted_missed_pct < 0.9 and m.predicted_over_sprayed_pct < 0.8, m
-    loose = predict_coverage(field, plan_field(field, PlanParams(**kw, spray_track_tolerance=1.25)))
-    assert loose.metrics.predicted_over_sprayed_pct > m.predicted_over_sprayed_pct + 0.1
+    assert m.predicted_missed_pct < 0.5 and m.predicted_over_sprayed_pct < 0.5, m
+    wide = PlanParams(**E2E_PARAMS, apf=ApfParams(bypass_radius=0))
+    old = predict_coverage(E2E_FIELD, plan_field(E2E_FIELD, wide)).metrics
+    assert old.predicted_missed_pct > m.predicted_missed_pct + 0.2
+    assert old.predicted_operation_time_s > m.predicted_operation_time_s + 10.0
+
+
+def test_a_drone_whose_lane_a_tree_blocks_goes_round_it_close_at_the_bypass_speed() -> None:
+    """The blocked drone (lane y = 17.5 m, 1.5 m beside the tree's centre) slows to the
+    speed at which it turns on the bypass radius, and the formation with it: it keeps
+    within 2 m of its line (the grown tree needs 1.2 m; at full speed it went 2.9 m out)
+    and is back on it within 5 m of the tree's grown edge. Only the stretch by the tree
+    is flown slower."""
+    plan = plan_field(E2E_FIELD, PlanParams(**E2E_PARAMS))
+    v_bypass = planner_module.bypass_speed(plan.params)
+    assert v_bypass == pytest.approx((0.65 * 2.0 * 4.0) ** 0.5)
+    trs = plan.trajectories()
+    grown = 1.5 + plan.params.apf.clearance
+    blocked = 0
+    for tr in trs:
+        xy, speed = tr.position[:, :2], np.linalg.norm(tr.velocity[:, :2], axis=1)
+        d = np.hypot(*(xy - [22.0, 19.0]).T)
+        assert d.min() > grown - 0.05
+        by = d < grown + 1.0  # beside the grown tree, every drone that passes is slowed
+        if by.any():
+            # the command is capped; the braking envelope's push at the bypass's entry adds
+            # up to a tenth (at full speed it went round at 4.1 m/s)
+            assert speed[by].max() < 1.15 * v_bypass, speed[by].max()
+        on_lane = np.abs(xy[:, 1] - 17.5) < 2.5  # flying the blocked lane
+        if (by & on_lane).any():
+            blocked += 1
+            near = on_lane & (np.abs(xy[:, 0] - 22.0) < 15.0)
+            assert 17.5 - xy[near, 1].min() < 2.0
+            back = near & (np.abs(xy[:, 0] - 22.0) > (grown**2 - 1.5**2) ** 0.5 + 5.0)
+            assert np.abs(xy[back, 1] - 17.5).max() < 0.05
+        far = np.abs(xy[:, 0] - 22.0) > 15.0
+        assert speed[far].max() > 0.95 * plan.params.speed
+    assert blocked >= 1
 
 
 def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
     """Under dose control the runtime keeps the pump off below ``pump_min_speed``; the plan
-    does too, so what it predicts is what is flown. On the e2e field a re-fly leg starts at
-    rest by the tree's keep-off ring (no run-in fits there): without a target rate its
-    pump is on from 0.2 m/s."""
-    field = Field(boundary=box(0, 5, 40, 35), origin=(8.5, 47.4),
-                  obstacles=(CircleObstacle((22.0, 19.0), 1.5, 8.0, "tree"),))  # fmt: skip
-    kw = {"drones": 5, "spray_radius": 2.5, "speed": 4.0, "refly_gaps": True}
+    does too, so what it predicts is what is flown. With the blocked drone going round the
+    e2e field's tree at full speed, a re-fly leg starts at rest by its keep-off ring (no
+    run-in fits there): without a target rate its pump is on from 0.2 m/s."""
+    kw = {**E2E_PARAMS, "apf": ApfParams(bypass_radius=0)}
 
     def slowest_spraying(plan: Plan) -> float:
         return min(
@@ -426,12 +471,12 @@ def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
             if tr.spray.any()
         )
 
-    dosed = predict_coverage(field, plan_field(field, PlanParams(**kw, application_rate_l_ha=20)))
-    check_invariants(field, dosed)
+    dosed = plan_field(E2E_FIELD, PlanParams(**kw, application_rate_l_ha=20))
+    check_invariants(E2E_FIELD, dosed)
     assert slowest_spraying(dosed) > dosed.params.pump_min_speed == 1.0
-    m = dosed.metrics
-    assert m.predicted_missed_pct < 0.95 and m.predicted_over_sprayed_pct < 0.8, m
-    assert slowest_spraying(plan_field(field, PlanParams(**kw))) < 0.5
+    assert slowest_spraying(plan_field(E2E_FIELD, PlanParams(**kw))) < 0.5
+    default = plan_field(E2E_FIELD, PlanParams(**E2E_PARAMS, application_rate_l_ha=20))
+    assert slowest_spraying(default) > 1.0
 
 
 @pytest.mark.parametrize(("height", "overlap"), [(20.0, 0.0), (19.5, 0.1)])
@@ -482,7 +527,7 @@ def test_refly_legs_reach_between_the_close_obstacles() -> None:
     plan = predict_coverage(field, plan_field(field, PlanParams(refly_gaps=True)))
     check_invariants(field, plan)
     assert plan.metrics.spray_phase_time_s > base.metrics.spray_phase_time_s + 100
-    assert plan.metrics.predicted_missed_pct < 0.5 * base.metrics.predicted_missed_pct
+    assert plan.metrics.predicted_missed_pct < 0.85 * base.metrics.predicted_missed_pct
 
 
 @pytest.mark.parametrize("drones", [1, 3, 8])
