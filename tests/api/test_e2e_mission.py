@@ -3,14 +3,14 @@ tree, planned with gap re-fly, flown through the live service; all land, the as-
 coverage is within bounds, no vehicle entered the tree's clearance, separation held, and the
 report and the tlog are written.
 
-The issue asks for ≤ 1 % missed and over-sprayed. The plan predicts 0.84 % and 0.73 % (the
-service's 0.1 m map, the pump off below 1 m/s as the runtime keeps it); three flown runs gave
-1.02–1.10 % missed and 0.88–1.00 % over-sprayed. The runtime now switches the pump where the
-plan does (it ran one sample, 0.4 m, past each planned run: fewer misses, more over-spray);
-what the flight adds is mostly the slivers and overlaps the vehicles' cross-track noise (3 cm σ
-of the reported position, the estimator's wander) leaves along the 200 m of boundaries
-between neighbouring swaths laid edge to edge. The bounds (1.5 %) leave room for a slower
-machine; the ≤ 1 % missed is not held. The plan
+The issue asks for ≤ 1 % missed and over-sprayed, and that is what is asserted. The plan
+predicts 0.38 % and 0.34 % (the service's 0.1 m map, the pump off below 1 m/s as the runtime
+keeps it); five flown runs gave 0.53–0.60 % missed and 0.61–0.67 % over-sprayed. What the
+flight adds is mostly the slivers and overlaps the vehicles' cross-track noise (3 cm σ of the
+reported position, the estimator's wander) leaves along the 200 m of boundaries between
+neighbouring swaths laid edge to edge. Before the drone whose lane the tree blocks went round
+it at the bypass speed, it went round 3 m out at full speed and the plan alone left 0.84 %
+missed and 0.73 % over-sprayed (flown: 1.02–1.10 % and 0.88–1.00 %). The plan
 holds 20 l/ha with the pump scaled to ground speed; the dose is checked too. The service maps
 every position report (not a 10 Hz poll of the latest), so these are the vehicles' own
 tracks.
@@ -79,8 +79,8 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
 
     report = gcs.get(f"/missions/{mission['id']}/report")
     assert report["final"] and report["sprayable_m2"] > 1100
-    assert report["missed_pct"] <= 1.5, report["missed_pct"]
-    assert report["over_sprayed_pct"] <= 1.5, report["over_sprayed_pct"]
+    assert report["missed_pct"] <= 1.0, report["missed_pct"]
+    assert report["over_sprayed_pct"] <= 1.0, report["over_sprayed_pct"]
     assert 0 < report["deviation"]["max_m"] < 1.5
     assert 60 < report["operation_time_s"] < 400
     assert report["paper"]["missed_pct"] == 0.34
@@ -89,8 +89,9 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     # lag of the speed the pump follows), and the mean on target.
     dose = report["dose"]
     assert dose["target_l_ha"] == 20.0 and abs(dose["mean_l_ha"] - 20.0) < 2.0, dose
-    # Measured in its own process at 2×: 80.7–90.0 % (seven local runs)
-    assert dose["within_10pct"] > 78.0, dose
+    # Measured in its own process at 2×: 80.7–90.0 % (seven local runs); 79.2–88.5 % (five)
+    # since the formation slows by the tree, where the pump follows the speed's change late
+    assert dose["within_10pct"] > 76.0, dose
     r_png = gcs.http.get(f"/api/v1/missions/{mission['id']}/dose.png")
     assert r_png.status_code == 200 and r_png.content[:4] == b"\x89PNG"
     assert r_png.headers["X-Dose-Classes"].split(";")[3] == "90-110%"
