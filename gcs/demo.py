@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         field = _ok(api.post("/fields", json=spec))
         print(f"field {field['name']!r}: {field['area_m2']:.0f} m², {len(field['obstacles'])} "
               f"obstacles, sprayable {field['sprayable_area_m2']:.0f} m²")  # fmt: skip
-        params = {"drones": 5, "refly_gaps": args.refly}
+        params = {"drones": 5, "refly_gaps": args.refly, "application_rate_l_ha": args.rate}
         plan = _ok(api.post("/plans", json={"field_id": field["id"], "params": params}))
         m = plan["metrics"]
         print(
@@ -202,6 +202,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     d.add_argument(
         "--refly", action="store_true", help="plan gap re-fly legs after the main passes"
     )
+    # a job's rate, the pump scaled with ground speed: at full flow the paper's field needs
+    # 10.6 l a drone (the formation slows by each obstacle), more than the simulated 10 l tank
+    d.add_argument("--rate", type=float, default=25.0, help="application rate [l/ha] (default 25)")
     d.set_defaults(func=lambda a: _plan_only(a) if a.plan_only else run(a))
 
 
@@ -219,4 +222,6 @@ def _plan_only(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run(argparse.Namespace(out="out/demo", port=8000, speedup=3.0, refly=False)))
+    sys.exit(
+        run(argparse.Namespace(out="out/demo", port=8000, speedup=3.0, refly=False, rate=25.0))
+    )

@@ -57,7 +57,8 @@ equally), so two drones crowding round one obstacle cannot close below ``s_min``
 
 Kinematics (paper: ``v = F/m_p·δ``): the velocity command is the goal's own velocity (feed-
 forward, so a follower does not lag its moving slot by ``|ġ|/a``) plus ``F·δ/m_p``, capped at
-``v_max``; the pull is also limited to ``√(2·a_brake·|g − p|)`` so a drone settles on a goal
+``v_max`` (or at the drone's own ``speed_limit``: the planner's blocked drone); the pull is
+also limited to ``√(2·a_brake·|g − p|)`` so a drone settles on a goal
 rather than orbiting it. Three safety layers of ours keep the output flyable: the speed toward
 any obstacle is limited to the discrete braking envelope of ``d − d_stop``
 (``u = −a·dt + √((a·dt)² + 2a·gap)``, so a drone at the envelope is still inside it after the
@@ -101,7 +102,8 @@ class ApfConfig:
     """Gains and limits (see module docstring for where each enters).
 
     The defaults are the planner's (``gcs.planning.plan.ApfParams``), so that what the tests
-    fly is what plans fly.
+    fly is what plans fly; but ``bypass_speed``, which the planner derives from its
+    parameters (``planner.bypass_speed``), is off by default.
     """
 
     a1: float = 2.0

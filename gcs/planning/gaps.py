@@ -34,7 +34,8 @@ clearance plus ``REFLY_TRANSIT_MARGIN`` (the legs end outside the APF's zone, wh
 passes' APF would leave them as they are). The drones' starts are staggered
 (``planner._place``) so every pair keeps the separation, and the result is checked for
 clearance and separation like any plan; if that fails, one drone flies every leg; if that
-fails too, there is no re-fly.
+fails too, there is no re-fly. A vehicle whose pump would never come on (an earlier leg sprays
+what its legs were cut for) does not fly: the rest are planned again without it.
 
 Output. A :class:`Plan` with a drone per vehicle (those that do not fly hold a two-sample
 trajectory where they stand and are not flown: the runtime's ``start_at`` names the flyers),

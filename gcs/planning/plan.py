@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from gcs.planning.trajectory import Trajectory
 
@@ -62,6 +62,16 @@ class ApfParams(BaseModel):
         description="a drone whose lane an obstacle blocks, and the formation with it, goes "
         "round it no faster than it can turn on this radius (0: no limit) [m]",
     )
+
+    @field_validator("bypass_radius")
+    @classmethod
+    def _bypass_radius_is_off_or_flyable(cls, v: float) -> float:
+        if 0 < v < 1.0:
+            raise ValueError(
+                f"bypass_radius {v:g} m: 0 (no limit) or at least 1 m; a smaller one slows the "
+                "formation to a crawl by every obstacle"
+            )
+        return v
 
 
 class PlanParams(BaseModel):

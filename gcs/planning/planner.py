@@ -77,7 +77,11 @@ CONVERGED_VEL = 0.02  # m/s … and this velocity error
 PUMP_SPEED_FLOOR = 0.2  # m/s: no pump below it (a drone starting or stopping)
 REFLY_RUN_IN_SPEED = 1.2  # × the pump's speed floor at a straight re-fly leg's ends
 RUNOUT = 2.0  # m: a blocked drone aims this far past where its lane leaves the obstacle
-BYPASS_MARGIN = 4.0  # m of route each side of a blocked slot flown at the bypass speed
+# m of route each side of a blocked slot flown at the bypass speed: 2 m (RUNOUT) against 4 m
+# lowered missed + over-sprayed on the four example fields (e2e 0.72 -> 0.71 %, paper 1.64 ->
+# 1.60 %, L 1.12 -> 1.08 %, many-obstacles 2.34 -> 2.28 %) and the paper plan's time (379 ->
+# 344 s); 0 m over-sprayed more on the e2e field (0.57 %)
+BYPASS_MARGIN = 2.0
 COVERAGE_RESOLUTION = 0.25  # m: the planner's own coverage estimate (the service uses 0.1)
 REFLY_RESOLUTION = 0.25  # m: the grid the re-fly legs are planned on
 REFLY_TRANSIT_MARGIN = 0.3  # m: re-fly transits keep this much more than the APF's clearance
@@ -113,6 +117,8 @@ LAND_SPEED = 0.7  # m/s, PX4's MPC_LAND_SPEED default
 # our defaults. The paper's drones are points: its preset gets a clearance of 0.3 m only (not
 # in the paper), so that the comparison stays about ρ0 and not about the drone's size.
 PAPER_APF = {"rho0": 0.5, "formation_radius": 15.0, "clearance": 0.3}
+# The bypass speed (``ApfParams.bypass_radius``) stays on under the preset, as the braking
+# envelope does: both are ours, about flying the paths, not the paper's field.
 
 
 class PlanningError(RuntimeError):
@@ -310,11 +316,14 @@ def apf_config(params: PlanParams, spacing: float | None = None) -> ApfConfig:
 
 def bypass_speed(params: PlanParams) -> float:
     """How fast a drone whose lane an obstacle blocks may go round it [m/s]: the speed at
-    which it turns on ``bypass_radius`` within the profile's a_n (inf: no limit)."""
+    which it turns on ``bypass_radius`` within the profile's a_n (inf: no limit), but never
+    below ``REFLY_RUN_IN_SPEED`` × the pump's speed floor: the whole formation flies the
+    stretch at it, and its neighbours keep spraying there."""
     radius = effective_apf(params).bypass_radius
     if radius <= 0:
         return math.inf
-    return min(params.speed, math.sqrt(PROFILE_SHARE * params.max_accel * radius))
+    turn = math.sqrt(PROFILE_SHARE * params.max_accel * radius)
+    return min(params.speed, max(turn, REFLY_RUN_IN_SPEED * pump_speed_floor(params)))
 
 
 @dataclass(frozen=True)
@@ -382,7 +391,6 @@ def slot_reach(
     a_b = cfg.brake_fraction * cfg.a_max
     reach = float(np.abs(slot_off).max()) + 1.3 * cfg.rho0 + cfg.v_max**2 / (2 * a_b) + 1.0
     hit = np.zeros(s_count, bool)
-    blocked = np.zeros((s_count, n), bool)
     for k, (c, r) in enumerate(zip(*obs.bounding_circles(), strict=True)):
         cand = np.nonzero(np.hypot(*(route.xy - c).T) < r + reach)[0]
         if not len(cand):
@@ -394,7 +402,7 @@ def slot_reach(
         allowed = envelope(d - D_STOP, a_b, dt)
         near = (d < cfg.rho0 * 1.3) | (toward > 0.9 * allowed)
         hit[cand] |= near.any(axis=(1, 2))
-        blocked[cand] |= (d < 0.0).any(axis=2)
+    blocked = blocked_slots(route, slot_off, obs)
     free_idx = np.where(blocked, s_count - 1, idx[:, None])
     next_free = np.minimum.accumulate(free_idx[::-1], axis=0)[::-1]
 
@@ -410,6 +418,19 @@ def slot_reach(
         else:
             windows.append((sa, sb))
     return SlotReach(windows=windows, next_free=next_free)
+
+
+def blocked_slots(route: Route, slot_off: np.ndarray, obs: Obstacles) -> np.ndarray:
+    """(S, N): whether each drone's slot at each route sample lies inside an obstacle grown
+    by the clearance (only the samples within reach of an obstacle are measured)."""
+    blocked = np.zeros((len(route.s), slot_off.shape[0]), bool)
+    reach = float(np.abs(slot_off).max()) + 1.0
+    for k, (c, r) in enumerate(zip(*obs.bounding_circles(), strict=True)):
+        cand = np.nonzero(np.hypot(*(route.xy - c).T) < r + reach)[0]
+        if len(cand):
+            d, _, _ = obs.subset(k).distances(route.xy[cand][:, None, :] + slot_off[None])
+            blocked[cand] |= (d < 0.0).any(axis=2)
+    return blocked
 
 
 @dataclass(frozen=True)
@@ -745,9 +766,7 @@ def bypass_cap(route: Route, slot_off: np.ndarray, obs: Obstacles, cfg: ApfConfi
     cap = np.full(len(route.s), np.inf)
     if obs.count == 0 or not math.isfinite(cfg.bypass_speed):
         return cap
-    v0 = np.full(len(route.s), cfg.bypass_speed)
-    next_free = slot_reach(route, v0, slot_off, obs, cfg, APF_STEP).next_free
-    blocked = (next_free != np.arange(len(route.s))[:, None]).any(axis=1)
+    blocked = blocked_slots(route, slot_off, obs).any(axis=1)
     if blocked.any():
         ds = route.s[1] - route.s[0]
         w = math.ceil(BYPASS_MARGIN / ds)
@@ -1448,7 +1467,8 @@ def with_refly(
     lane-line legs and the obstacles' contour legs go to the nearest drones, or all to one
     drone if that breaks clearance or separation, or are dropped (the main passes unchanged)
     if that does too. Lane-line legs spray where ``REFLY_GAIN`` of the disc is unsprayed;
-    contour legs then spray what is still missed (``refly.greedy_pump``)."""
+    contour legs then spray what is still missed (``refly.greedy_pump``). A drone whose
+    pump would never come on stays at its end, and the rest are flown again without it."""
     k_end = np.full(params.drones, len(t) - 1)
     grid = CoverageGrid.from_region(field.sprayable(params.wind_from_deg), REFLY_RESOLUTION)
     count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)

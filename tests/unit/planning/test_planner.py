@@ -457,6 +457,20 @@ def test_a_drone_whose_lane_a_tree_blocks_goes_round_it_close_at_the_bypass_spee
     assert blocked >= 1
 
 
+def test_the_bypass_speed_keeps_the_pumps_running_and_a_crawl_is_refused() -> None:
+    """The whole formation flies the blocked stretch at the bypass speed, so it never falls
+    below where the pump runs (1.2 × its floor); a bypass radius that would crawl is refused
+    by name, and 0 turns the limit off."""
+    bypass_speed = planner_module.bypass_speed
+    assert bypass_speed(PlanParams()) == pytest.approx((0.65 * 2.0 * 4.0) ** 0.5)
+    slow = PlanParams(max_accel=0.5, application_rate_l_ha=20.0, pump_min_speed=1.5)
+    assert bypass_speed(slow) == pytest.approx(1.2 * 1.5)  # the turn alone: 1.14 m/s
+    assert bypass_speed(PlanParams(speed=1.5)) == 1.5  # never above the spray speed
+    assert bypass_speed(PlanParams(apf=ApfParams(bypass_radius=0))) == float("inf")
+    with pytest.raises(ValueError, match=r"bypass_radius 0.01 m: 0 \(no limit\) or at least 1 m"):
+        ApfParams(bypass_radius=0.01)
+
+
 def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
     """Under dose control the runtime keeps the pump off below ``pump_min_speed``; the plan
     does too, so what it predicts is what is flown. With the blocked drone going round the
@@ -475,8 +489,10 @@ def test_a_dose_controlled_pump_is_planned_off_below_its_min_speed() -> None:
     check_invariants(E2E_FIELD, dosed)
     assert slowest_spraying(dosed) > dosed.params.pump_min_speed == 1.0
     assert slowest_spraying(plan_field(E2E_FIELD, PlanParams(**kw))) < 0.5
+    # at the bypass speed no re-fly leg is needed there: the dosed plan's own figures
     default = plan_field(E2E_FIELD, PlanParams(**E2E_PARAMS, application_rate_l_ha=20))
-    assert slowest_spraying(default) > 1.0
+    m = predict_coverage(E2E_FIELD, default).metrics
+    assert m.predicted_missed_pct < 0.6 and m.predicted_over_sprayed_pct < 0.6, m
 
 
 @pytest.mark.parametrize(("height", "overlap"), [(20.0, 0.0), (19.5, 0.1)])
@@ -527,6 +543,8 @@ def test_refly_legs_reach_between_the_close_obstacles() -> None:
     plan = predict_coverage(field, plan_field(field, PlanParams(refly_gaps=True)))
     check_invariants(field, plan)
     assert plan.metrics.spray_phase_time_s > base.metrics.spray_phase_time_s + 100
+    # 1.30 % against 1.70 %: the main passes leave less since the blocked drones go round
+    # close at the bypass speed (half of it was a stricter bound when they went round wide)
     assert plan.metrics.predicted_missed_pct < 0.85 * base.metrics.predicted_missed_pct
 
 
