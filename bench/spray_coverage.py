@@ -1,6 +1,8 @@
 """Coverage on the paper's field: the plan's prediction, a closed-loop flight, a flown mission.
 
-One plan of ``examples/paper_field.json`` (5 drones, default :class:`PlanParams`), measured
+One plan of ``examples/paper_field.json`` (5 drones, default :class:`PlanParams` at 25 l/ha:
+with the pump at full flow each drone needs 10.6 l, more than the simulated 10 l tank, and the
+flown mission ended with every tank dry on the last lane), measured
 four ways in one run, each with the paper's metrics (missed %, over-sprayed %, max trajectory
 deviation, operation time):
 
@@ -95,10 +97,15 @@ WIND_SPEED = math.hypot(3.0, 1.5)
 _STATE: dict[str, Any] = {}
 
 
+RATE_L_HA = 25.0  # bench/dose.py's: at full flow each drone needs 10.6 l, the sim holds 10
+
+
 def paper_plan() -> tuple[Field, Plan]:
-    """The paper field and its 5-drone plan (default parameters), predicted coverage filled in."""
+    """The paper field and its 5-drone plan (default parameters at ``RATE_L_HA``, the pump
+    scaled with ground speed), predicted coverage filled in."""
     field = load_field_spec(FIELD)
-    return field, predict_coverage(field, plan_field(field, PlanParams()))
+    plan = plan_field(field, PlanParams(application_rate_l_ha=RATE_L_HA))
+    return field, predict_coverage(field, plan)
 
 
 def figures_row(label: str, cov: LiveCoverage, **extra: Any) -> dict[str, Any]:
