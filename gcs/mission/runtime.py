@@ -69,8 +69,10 @@ downwind — the pump is commanded off (:mod:`gcs.planning.drift`; the swath kep
 buffer as out of a hole), with an event on entry. The planner already left out the buffers of
 the plan's own wind; this covers a wind that turned.
 
-Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (stream from the
-frozen clock, re-enter offboard), :meth:`abort` (pump off, all RTL, phase ``aborted``),
+Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (re-enter
+offboard; a spraying cohort flies back to its positions at the frozen τ and settles there, as
+at the start, then the clock runs on: the stretch Hold braked over, pump off, is sprayed),
+:meth:`abort` (pump off, all RTL, phase ``aborted``),
 :meth:`rtl_vehicle` (one vehicle home, a breakpoint recorded), :meth:`resume_vehicle` (a lost
 vehicle that is back is streamed and commanded again only through this call),
 :meth:`resume_from_breakpoint` (a vehicle that came home on a breakpoint — refilled, battery
@@ -1019,7 +1021,31 @@ class MissionRuntime:
         for c in self.cohorts:  # a cohort that paused settling gets its settle time again
             if c.stage == "descend":
                 c.descend_t0 = now
+            elif c.stage == "plan":
+                self._reassemble(c, now)
         self._event(None, f"resumed at τ = {self.tau:.2f} s")
+
+    def _reassemble(self, cohort: Cohort, now: float) -> None:
+        """A resumed cohort flies back to where its plan paused and settles there, as at
+        the start, before the plan goes on. Hold stopped each vehicle a braking distance
+        (v²/2a: 6 m at 5 m/s) past where its pump went off; the plan's clock resumed there
+        left that stretch dry (120 m² at the end of the paper field's last lane)."""
+        members = [
+            i
+            for i in cohort.members
+            if i in self._paused_streaming
+            and self.runs[i].phase == Phase.SPRAYING
+            and not math.isnan(self.delta[i])
+        ]
+        if not members:
+            return
+        for i in members:
+            tau = self.tau_of(i)
+            self.start_tau[i] = tau
+            self._set_start(i, tau)
+            self.delta[i] = np.nan  # its τ is held at start_tau until the cohort is back
+        cohort.stage = "descend"
+        cohort.descend_t0 = now
 
     def abort(self, reason: str = "operator abort") -> None:
         """Every vehicle that is not done returns home; phases become ``aborted``."""

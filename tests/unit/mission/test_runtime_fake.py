@@ -581,3 +581,72 @@ def test_the_pump_is_off_in_the_buffer_of_an_edge_the_wind_turned_toward() -> No
     on, events = flown[3.0]
     assert on.max() <= reach + 0.3, on.max()  # off within a tick of the buffer
     assert events and "'stream' (wind from 180°)" in events[0], events
+
+
+class BrakingLink(RecordingLink):
+    """Hold stops the vehicle 6 m on along its track, as PX4's Hold brakes from 5 m/s; logs
+    the (east, north) of every pump-on command."""
+
+    def __init__(self, sys_id: int, east: float) -> None:
+        super().__init__(sys_id, east)
+        self.pump_on_at: list[tuple[float, float]] = []
+
+    async def hold(self) -> bool:
+        s = self.tracker.snapshot()
+        vx, vy = s.velocity_enu[:2]
+        speed = math.hypot(vx, vy)
+        if speed > 0.1:
+            lon, lat = LocalFrame(*ORIGIN).to_lonlat(
+                s.enu[0] + 6.0 * vx / speed, s.enu[1] + 6.0 * vy / speed
+            )
+            self._up(lat=float(lat), lon=float(lon), velocity_enu=(0.0, 0.0, 0.0))
+        return await super().hold()
+
+    async def set_pump(self, fraction: float) -> bool:
+        if fraction > 0:
+            self.pump_on_at.append(tuple(self.tracker.snapshot().enu[:2]))
+        return await super().set_pump(fraction)
+
+
+def test_a_resumed_pause_flies_back_to_where_the_pumps_went_off_before_the_clock_runs() -> None:
+    """Hold brakes each vehicle 6 m past where the pause switched its pump off. On resume
+    the cohort flies back to its positions at the frozen τ and settles there before τ
+    moves, so the pumps come on again where they went off: resumed where Hold left them,
+    the 6 m braked over stayed dry."""
+    plan = _two_drone_plan()
+    links = [BrakingLink(1, 0.0), BrakingLink(2, 5.0)]
+    cfg = MissionConfig(time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
+    rt = MissionRuntime(plan, links, cfg)
+    seen: dict[str, object] = {}
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(
+            lambda: rt.stage == "plan" and rt.tau > 5.0 and all(r.pump_on for r in rt.runs),
+            10,
+            "spraying",
+        )
+        rt.pause()
+        seen["tau"] = tau = rt.tau
+        seen["at"] = [link.state().enu[:2] for link in links]  # where the pumps went off
+        await wait_for(lambda: all(link.state().mode == "HOLD" for link in links), 1, "Hold")
+        seen["held"] = [link.state().enu[:2] for link in links]
+        for link in links:
+            link.pump_on_at.clear()
+        rt.resume()
+        seen["stage"] = rt.stage
+        await wait_for(lambda: rt.stage == "plan", 2, "back at the pause point")
+        seen["restart"] = [float(t) for t in rt.start_tau]  # the plan went on from here
+        await wait_for(lambda: rt.tau > tau + 1.0, 2, "mission time advancing")
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"]
+    assert seen["stage"] == "descend" and seen["restart"] == [seen["tau"]] * 2
+    for at, held, link in zip(seen["at"], seen["held"], links, strict=True):
+        assert math.dist(at, held) == pytest.approx(6.0, abs=0.1)  # Hold braked on
+        assert link.pump_on_at, "the pump came on again"
+        # within one tick's travel (0.2 s of mission time at 10×: 1 m), not 6 m on
+        assert math.dist(link.pump_on_at[0], at) < 1.5, (link.pump_on_at[0], at)
+    assembled = [t for _, v, t in rt.events if v is None and "assembled" in t]
+    assert len(assembled) == 2, assembled
