@@ -70,8 +70,9 @@ buffer as out of a hole), with an event on entry. The planner already left out t
 the plan's own wind; this covers a wind that turned.
 
 Operator. :meth:`pause` (pump off, all Hold, clock frozen), :meth:`resume` (re-enter
-offboard; a spraying cohort flies back to its positions at the frozen τ and settles there, as
-at the start, then the clock runs on: the stretch Hold braked over, pump off, is sprayed),
+offboard; the clock stays frozen while the spraying vehicles fly back to their positions at
+the frozen τ and settle there, as at the start, then runs on: the stretch Hold braked over,
+pump off, is sprayed),
 :meth:`abort` (pump off, all RTL, phase ``aborted``),
 :meth:`rtl_vehicle` (one vehicle home, a breakpoint recorded), :meth:`resume_vehicle` (a lost
 vehicle that is back is streamed and commanded again only through this call),
@@ -257,6 +258,9 @@ class MissionRuntime:
         self.clock = 0.0  # the mission clock c (mission seconds)
         self._clock_base = 0.0
         self._t_base = 0.0
+        # vehicles flying back to where a pause stopped the plan (the clock waits for them)
+        self.regrouping: set[int] = set()
+        self._regroup_t0 = 0.0
         self._tasks: set[asyncio.Task] = set()
         self._stream_since = [math.inf] * self.n
         self._offboard_asked = [-math.inf] * self.n
@@ -553,7 +557,7 @@ class MissionRuntime:
             await asyncio.sleep(max(0.0, t0 + k * dt - loop.time()))
 
     def _clock_at(self, now: float) -> float:
-        if self.paused:
+        if self.paused or self.regrouping:
             return self.clock
         return self._clock_base + (now - self._t_base) * self.cfg.time_scale
 
@@ -597,6 +601,7 @@ class MissionRuntime:
                 elif self.tau_of(i) >= self.t_end[i] + c.end_hold_s:
                     self._return(i, "plan complete", Phase.RETURNING)
         self._check_wind(mono, states)
+        self._advance_regroup(states, now)
         for cohort in self.cohorts:
             self._advance_cohort(cohort, states, now)
         self._send_all(states, now)
@@ -810,7 +815,16 @@ class MissionRuntime:
         lon, lat = self.frame.to_lonlat(pts[:, 0], pts[:, 1])
         for j, i in enumerate(live):
             link, r = self.links[i], self.runs[i]
-            if i in in_plan:
+            if i in in_plan and self.regrouping:
+                # the clock waits: fly to the frozen τ's position, pump off
+                assert ref is not None
+                yaw = float(yaw_enu_to_ned(ref.yaw[i]))
+                link.send_setpoint(
+                    PositionSetpoint(float(lat[j]), float(lon[j]), float(pts[j, 2]), yaw_ned=yaw)
+                )
+                if r.phase == Phase.SPRAYING:
+                    self._set_flow(i, False, states[i], ref.velocity[i])
+            elif i in in_plan:
                 assert ref is not None
                 if self.cfg.control == "smc" and r.phase == Phase.SPRAYING:
                     q, thrust = self._smc_setpoint(i, states[i], float(taus[i]))
@@ -1021,31 +1035,48 @@ class MissionRuntime:
         for c in self.cohorts:  # a cohort that paused settling gets its settle time again
             if c.stage == "descend":
                 c.descend_t0 = now
-            elif c.stage == "plan":
-                self._reassemble(c, now)
+        # Hold stopped each spraying vehicle a braking distance (v²/2a: 6 m at 5 m/s) past
+        # where its pump went off; the clock resumed there left that stretch dry (120 m² at
+        # the end of the paper field's last lane). So it waits until they are back.
+        self.regrouping = {
+            i
+            for i in self._paused_streaming
+            if self.runs[i].phase == Phase.SPRAYING and not self.runs[i].lost
+        }
+        self._regroup_t0 = now
         self._event(None, f"resumed at τ = {self.tau:.2f} s")
 
-    def _reassemble(self, cohort: Cohort, now: float) -> None:
-        """A resumed cohort flies back to where its plan paused and settles there, as at
-        the start, before the plan goes on. Hold stopped each vehicle a braking distance
-        (v²/2a: 6 m at 5 m/s) past where its pump went off; the plan's clock resumed there
-        left that stretch dry (120 m² at the end of the paper field's last lane)."""
-        members = [
-            i
-            for i in cohort.members
-            if i in self._paused_streaming
-            and self.runs[i].phase == Phase.SPRAYING
-            and not math.isnan(self.delta[i])
-        ]
-        if not members:
+    def _advance_regroup(self, states: Sequence[Any], now: float) -> None:
+        """Start the clock again once every regrouping vehicle sits on its plan position at
+        the frozen τ, as the start's rule has it (``start_tol_m``, ``start_speed_m_s``; after
+        ``start_settle_s`` within ``arrive_tol_m``). One lost or sent home meanwhile leaves
+        the group."""
+        if not self.regrouping or self.paused:
             return
-        for i in members:
-            tau = self.tau_of(i)
-            self.start_tau[i] = tau
-            self._set_start(i, tau)
-            self.delta[i] = np.nan  # its τ is held at start_tau until the cohort is back
-        cohort.stage = "descend"
-        cohort.descend_t0 = now
+        live = set(self._live())
+        self.regrouping = {
+            i for i in self.regrouping if i in live and self.runs[i].phase == Phase.SPRAYING
+        }
+        c = self.cfg
+        settling = (now - self._regroup_t0) * c.time_scale < c.start_settle_s
+        if self.regrouping:
+            taus = np.array([self.tau_of(i) for i in range(self.n)])
+            ref = self.sampler.sample(taus)
+            for i in self.regrouping:
+                s = states[i]
+                p = np.array([*s.enu[:2], s.alt_rel])
+                off = float(np.linalg.norm(p - ref.position[i]))
+                speed = float(np.hypot(*s.velocity_enu[:2]))
+                if off >= c.arrive_tol_m:
+                    return
+                if settling and (off >= c.start_tol_m or speed >= c.start_speed_m_s):
+                    return
+        back = sorted(self.regrouping)
+        self.regrouping = set()
+        self._clock_base, self._t_base = self.clock, now
+        for i in self._smc_t:  # the SMC's integral restarts from here
+            self._smc_t[i] = self.tau_of(i)
+        self._event(None, f"vehicles {back} back where the plan paused; τ = {self.tau:.2f} s on")
 
     def abort(self, reason: str = "operator abort") -> None:
         """Every vehicle that is not done returns home; phases become ``aborted``."""

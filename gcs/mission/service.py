@@ -619,7 +619,7 @@ class MissionService:
                 window = (tau >= tau_e) & (tau < until)
                 pump = np.where(window, on, pump)
                 level = np.where(window, r.pump_level, level)
-            flying_plan = r.phase == Phase.SPRAYING and not rt.paused
+            flying_plan = r.phase == Phase.SPRAYING and not rt.paused and i not in rt.regrouping
             am.coverage.add_many(
                 i,
                 batch.t * scale,

@@ -610,9 +610,9 @@ class BrakingLink(RecordingLink):
 
 def test_a_resumed_pause_flies_back_to_where_the_pumps_went_off_before_the_clock_runs() -> None:
     """Hold brakes each vehicle 6 m past where the pause switched its pump off. On resume
-    the cohort flies back to its positions at the frozen τ and settles there before τ
-    moves, so the pumps come on again where they went off: resumed where Hold left them,
-    the 6 m braked over stayed dry."""
+    the clock stays frozen while the vehicles fly back to their positions at the frozen τ
+    and settle there, so the pumps come on again where they went off: resumed where Hold
+    left them, the 6 m braked over stayed dry."""
     plan = _two_drone_plan()
     links = [BrakingLink(1, 0.0), BrakingLink(2, 5.0)]
     cfg = MissionConfig(time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50)
@@ -628,25 +628,25 @@ def test_a_resumed_pause_flies_back_to_where_the_pumps_went_off_before_the_clock
         )
         rt.pause()
         seen["tau"] = tau = rt.tau
-        seen["at"] = [link.state().enu[:2] for link in links]  # where the pumps went off
+        # where the plan stopped: the pumps went off there
+        seen["at"] = rt.sampler.sample(np.full(2, tau)).position[:, :2]
         await wait_for(lambda: all(link.state().mode == "HOLD" for link in links), 1, "Hold")
         seen["held"] = [link.state().enu[:2] for link in links]
         for link in links:
             link.pump_on_at.clear()
         rt.resume()
-        seen["stage"] = rt.stage
-        await wait_for(lambda: rt.stage == "plan", 2, "back at the pause point")
-        seen["restart"] = [float(t) for t in rt.start_tau]  # the plan went on from here
+        seen["regrouping"] = set(rt.regrouping)
+        await wait_for(lambda: not rt.regrouping, 2, "back at the pause point")
         await wait_for(lambda: rt.tau > tau + 1.0, 2, "mission time advancing")
         return await asyncio.wait_for(task, 60)
 
     out = asyncio.run(go())
     assert out["phases"] == ["landed", "landed"]
-    assert seen["stage"] == "descend" and seen["restart"] == [seen["tau"]] * 2
+    assert seen["regrouping"] == {0, 1}
     for at, held, link in zip(seen["at"], seen["held"], links, strict=True):
-        assert math.dist(at, held) == pytest.approx(6.0, abs=0.1)  # Hold braked on
+        assert math.dist(at, held) == pytest.approx(6.0, abs=1.1)  # Hold braked on
         assert link.pump_on_at, "the pump came on again"
         # within one tick's travel (0.2 s of mission time at 10×: 1 m), not 6 m on
         assert math.dist(link.pump_on_at[0], at) < 1.5, (link.pump_on_at[0], at)
-    assembled = [t for _, v, t in rt.events if v is None and "assembled" in t]
-    assert len(assembled) == 2, assembled
+    back = [t for _, v, t in rt.events if v is None and "back where the plan paused" in t]
+    assert back == [f"vehicles [0, 1] back where the plan paused; τ = {seen['tau']:.2f} s on"]
