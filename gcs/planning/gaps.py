@@ -35,7 +35,7 @@ passes' APF would leave them as they are). The drones' starts are staggered
 (``planner._place``) so every pair keeps the separation, and the result is checked for
 clearance and separation like any plan; if that fails, one drone flies every leg; if that
 fails too, there is no re-fly. A vehicle whose pump would never come on (an earlier leg sprays
-what its legs were cut for) does not fly: the rest are planned again without it.
+what its legs were cut for) does not fly.
 
 Output. A :class:`Plan` with a drone per vehicle (those that do not fly hold a two-sample
 trajectory where they stand and are not flown: the runtime's ``start_at`` names the flyers),
@@ -296,8 +296,7 @@ def plan_gap_refly(
         if math.isnan(left_l) or left_l >= sum(lg.length for lg in every) * litres_per_metre(base):
             attempts.append([every if i == best else [] for i in range(n)])
     sep_need = effective_apf(params).separation
-    while attempts:
-        share = attempts.pop(0)
+    for share in attempts:
         flyers = [i for i in range(n) if share[i]]
         try:
             firsts = [_first_leg(share[i], where[i]) for i in flyers]
@@ -336,9 +335,13 @@ def plan_gap_refly(
             return None  # no leg where its disc would land on enough unsprayed ground
         if idle := [i for i in flyers if not flags[:, i].any()]:
             # a vehicle whose pump never comes on (an earlier leg sprays what its legs were
-            # cut for, or their discs would spray more ground twice than they fill) stays
-            attempts.insert(0, [[] if i in idle else share[i] for i in range(n)])
-            continue
+            # cut for, or their discs would spray more ground twice than they fill) is not
+            # flown: it stands where it is, as the others that do not fly
+            for i in idle:
+                pos[:, i], vel[:, i], acc[:, i], k_end[i] = where[i], 0.0, 0.0, 1
+            flyers = [i for i in flyers if i not in idle]
+            keep = int(k_end.max()) + 1
+            t, pos, vel, acc, flags = t[:keep], pos[:keep], vel[:keep], acc[:keep], flags[:keep]
         fly_pos = pos[:, flyers]
         clear = float(obstacle_clearance(fld, fly_pos).min()) if fld.obstacles else math.inf
         sep = closest_pair(fly_pos)[0]

@@ -1468,7 +1468,7 @@ def with_refly(
     drone if that breaks clearance or separation, or are dropped (the main passes unchanged)
     if that does too. Lane-line legs spray where ``REFLY_GAIN`` of the disc is unsprayed;
     contour legs then spray what is still missed (``refly.greedy_pump``). A drone whose
-    pump would never come on stays at its end, and the rest are flown again without it."""
+    pump would never come on stays at its end where that keeps clearance and separation."""
     k_end = np.full(params.drones, len(t) - 1)
     grid = CoverageGrid.from_region(field.sprayable(params.wind_from_deg), REFLY_RESOLUTION)
     count = passes_per_cell(grid, list(pos.transpose(1, 0, 2)), list(flags.T), params.spray_radius)
@@ -1485,8 +1485,7 @@ def with_refly(
     if sum(1 for sh in shares if sh) > 1:
         best = int(np.argmax([len(sh) for sh in shares]))
         attempts.append([legs if i == best else [] for i in range(params.drones)])
-    while attempts:
-        share = attempts.pop(0)
+    for share in attempts:
         try:
             ext = [
                 fly_refly(ends[i], share[i], transits, params, field, clearance)
@@ -1512,26 +1511,31 @@ def with_refly(
             grid, count, todo, ext, params.spray_radius, min_speed=pump_speed_floor(params)
         )
         min_run = math.ceil(params.min_spray_on / params.dt)
-        idle = [i for i in range(params.drones) if share[i] and not _sprays(pumps[i], min_run)]
-        if idle:
-            # a drone whose pump never comes on (an earlier leg sprays what its legs were cut
-            # for, or their discs would spray more ground twice than they fill) stays put
-            if len(idle) < sum(1 for sh in share if sh):
-                attempts.insert(0, [[] if i in idle else share[i] for i in range(params.drones)])
+        # a drone whose pump never comes on (an earlier leg sprays what its legs were cut
+        # for, or their discs would spray more ground twice than they fill) stays at its
+        # end, where that keeps the clearance and separation; else it flies them as placed
+        idle = [i for i, e in enumerate(ext) if len(e.pos) and not _sprays(pumps[i], min_run)]
+        flown = None
+        for skip in [idle, []] if idle else [[]]:
+            q2, u2, b2, g2, e_k = p2.copy(), v2.copy(), a2.copy(), f2.copy(), ends_k.copy()
+            for i, e in enumerate(ext):
+                m, d = len(e.pos), k0 + starts[i]
+                if m and i not in skip:
+                    q2[d : d + m, i], u2[d : d + m, i], b2[d : d + m, i] = e.pos, e.vel, e.acc
+                    q2[d + m :, i] = e.pos[-1]
+                    g2[d : d + m, i] = pumps[i]
+                    e_k[i] = d + m - 1
+            clear = float(obstacle_clearance(field, q2[k0:]).min()) if field.obstacles else math.inf
+            sep = closest_pair(q2)[0] if params.drones > 1 else math.inf
+            if clear >= clearance - 0.05 and sep >= effective_apf(params).separation - 0.05:
+                flown = q2, u2, b2, g2, e_k
+                break
+        if flown is None:
             continue
-        for i, e in enumerate(ext):
-            m, d = len(e.pos), k0 + starts[i]
-            if m:
-                p2[d : d + m, i], v2[d : d + m, i], a2[d : d + m, i] = e.pos, e.vel, e.acc
-                p2[d + m :, i] = e.pos[-1]
-                f2[d : d + m, i] = pumps[i]
-                ends_k[i] = d + m - 1
-        clear = float(obstacle_clearance(field, p2[k0:]).min()) if field.obstacles else math.inf
-        sep = closest_pair(p2)[0] if params.drones > 1 else math.inf
-        if clear < clearance - 0.05 or sep < effective_apf(params).separation - 0.05:
-            continue
-        f2 = drop_short_runs(f2, min_run)
-        return t2, p2, v2, a2, f2, ends_k
+        p2, v2, a2, f2, ends_k = flown
+        keep = max(int(ends_k.max()) + 1, k0)  # not the hover of a drone left at its end
+        f2 = drop_short_runs(f2[:keep], min_run)
+        return t2[:keep], p2[:keep], v2[:keep], a2[:keep], f2, ends_k
     return t, pos, vel, acc, flags, k_end
 
 
