@@ -4,8 +4,9 @@ coverage is within bounds, no vehicle entered the tree's clearance, separation h
 report and the tlog are written.
 
 The issue asks for ≤ 1 % missed and over-sprayed, and that is what is asserted. The plan
-predicts 0.38 % and 0.34 % (the service's 0.1 m map, the pump off below 1 m/s as the runtime
-keeps it); five flown runs gave 0.53–0.60 % missed and 0.61–0.67 % over-sprayed. What the
+predicts 0.34 % and 0.37 % (the service's 0.1 m map, the pump off below 1 m/s as the runtime
+keeps it); three flown runs gave 0.48–0.59 % missed and 0.68–0.75 % over-sprayed (five with
+a 4 m bypass margin: 0.53–0.60 % and 0.61–0.67 %). What the
 flight adds is mostly the slivers and overlaps the vehicles' cross-track noise (3 cm σ of the
 reported position, the estimator's wander) leaves along the 200 m of boundaries between
 neighbouring swaths laid edge to edge. Before the drone whose lane the tree blocks went round
@@ -89,8 +90,9 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     # lag of the speed the pump follows), and the mean on target.
     dose = report["dose"]
     assert dose["target_l_ha"] == 20.0 and abs(dose["mean_l_ha"] - 20.0) < 2.0, dose
-    # Measured in its own process at 2×: 80.7–90.0 % (seven local runs); 79.2–88.5 % (five)
-    # since the formation slows by the tree, where the pump follows the speed's change late
+    # Measured in its own process at 2×: 80.7–90.0 % (seven local runs); since the formation
+    # slows by the tree, where the pump follows the speed's change late, 79.2–88.5 % (five
+    # runs, 4 m bypass margin) and 85.4–88.7 % (three, 2 m)
     assert dose["within_10pct"] > 76.0, dose
     r_png = gcs.http.get(f"/api/v1/missions/{mission['id']}/dose.png")
     assert r_png.status_code == 200 and r_png.content[:4] == b"\x89PNG"
