@@ -93,9 +93,10 @@ REFLY_GAIN = 0.7
 # The pump keeps off while a drone is more than this share of the spray radius off its line.
 # With gap re-fly it was 0.3 while a blocked drone went round at full speed, 3 m out: a clean
 # gap the full swath wide, re-flown on the line, beat a sliver. Going round close at the
-# bypass speed, the drone leaves its line for a few metres only; r/2 then does as well or
-# better (missed + over-sprayed, 0.3 -> 0.5, bypass radius 4 m: e2e 0.78 -> 0.72 %, paper
-# 1.67 -> 1.64 %, L 1.14 -> 1.12 %, many-obstacles 2.41 -> 2.34 %), so one rule serves both.
+# bypass speed, the drone leaves its line for a few metres only. Measured 0.3 -> 0.5 on the
+# four example fields (missed + over-sprayed): e2e 0.77 -> 0.71 % (missed 0.61 -> 0.34 %),
+# L 1.10 -> 1.08 %, many-obstacles 2.30 -> 2.28 %, paper 1.53 -> 1.60 % but its plan 36 s
+# shorter (fewer re-fly legs); so one rule serves with and without re-fly.
 TRACK_SHARE = 0.5
 REFLY_CONTOUR_OFFSET = 0.05  # m: contour legs run this far outside the straight legs' keep-off
 REFLY_MAX_DELAY_S = 120.0  # s: a re-fly drone waits at most this long for another to pass
