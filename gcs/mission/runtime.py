@@ -721,6 +721,19 @@ class MissionRuntime:
                 worst = c
         return worst
 
+    def _arrived(self, s: Any, goal: np.ndarray, settle: bool) -> bool:
+        """Whether a vehicle in state ``s`` is at ``goal`` (ENU, height above home): within
+        ``arrive_tol_m``, and with ``settle`` also within ``start_tol_m`` of it horizontally
+        and slower than ``start_speed_m_s`` (the plan's start rule)."""
+        p = np.array([*s.enu[:2], s.alt_rel])
+        if not np.linalg.norm(p - goal) < self.cfg.arrive_tol_m:
+            return False
+        if not settle:
+            return True
+        off = float(np.linalg.norm(p[:2] - goal[:2]))
+        speed = float(np.hypot(*s.velocity_enu[:2]))
+        return off < self.cfg.start_tol_m and not speed >= self.cfg.start_speed_m_s
+
     def _advance_cohort(self, cohort: Cohort, states: Sequence[Any], now: float) -> None:
         if cohort.stage not in ("transit", "descend") or self.paused:
             return
@@ -730,17 +743,12 @@ class MissionRuntime:
         ok = True
         settling = (now - cohort.descend_t0) * self.cfg.time_scale < self.cfg.start_settle_s
         for i in live:
-            p = np.array([*states[i].enu[:2], states[i].alt_rel])
             goal = (
                 np.array([*self._start[i, :2], self.transit_alt[i]])
                 if cohort.stage == "transit"
                 else self._start[i]
             )
-            ok &= bool(np.linalg.norm(p - goal) < self.cfg.arrive_tol_m)
-            if cohort.stage == "descend" and settling:
-                off = float(np.linalg.norm(p[:2] - goal[:2]))
-                speed = float(np.hypot(*states[i].velocity_enu[:2]))
-                ok &= off < self.cfg.start_tol_m and not speed >= self.cfg.start_speed_m_s
+            ok &= self._arrived(states[i], goal, cohort.stage == "descend" and settling)
         if not ok:
             return
         if cohort.stage == "transit":
@@ -1062,15 +1070,10 @@ class MissionRuntime:
         if self.regrouping:
             taus = np.array([self.tau_of(i) for i in range(self.n)])
             ref = self.sampler.sample(taus)
-            for i in self.regrouping:
-                s = states[i]
-                p = np.array([*s.enu[:2], s.alt_rel])
-                off = float(np.linalg.norm(p - ref.position[i]))
-                speed = float(np.hypot(*s.velocity_enu[:2]))
-                if off >= c.arrive_tol_m:
-                    return
-                if settling and (off >= c.start_tol_m or speed >= c.start_speed_m_s):
-                    return
+            if not all(
+                self._arrived(states[i], ref.position[i], settling) for i in self.regrouping
+            ):
+                return
         back = sorted(self.regrouping)
         self.regrouping = set()
         self._clock_base, self._t_base = self.clock, now
