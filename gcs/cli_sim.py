@@ -4,11 +4,14 @@
 
     gcs sim --vehicles 5 --home 47.3977,8.5456 [--wind 3,45] [--spacing 5]
             [--base-port 14540] [--speedup 1] [--fault gps_loss:vehicle=2,at=30,duration=10]
+            [--report-tank]
 
 Vehicle i (system id i+1) sends to ``127.0.0.1:(base_port+i)`` and listens on
 ``(local_base_port+i)``, as PX4 SITL does; a GCS connects with ``udpin://127.0.0.1:14540+i``
 (MAVSDK) or ``udpin:127.0.0.1:14540+i`` (pymavlink). ``--wind SPEED,FROM`` is m/s and the
-direction the wind blows from, degrees clockwise from north. ``--processes K`` shards the fleet
+direction the wind blows from, degrees clockwise from north. ``--report-tank`` sends the
+tank level (NAMED_VALUE_FLOAT "TANK_L"), which PX4 does not: without it a ground station knows
+the liquid aboard only from the pump it commanded, as on PX4. ``--processes K`` shards the fleet
 over K child processes (for 20–100 vehicles; each child gets consecutive instances).
 ``--json`` prints one JSON line with the endpoints instead of the table (for scripts, and
 :class:`gcs.sim.process.SimProcess`). ``register(subparsers)`` adds the subcommand to ``gcs``.
@@ -122,6 +125,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-noise", action="store_true", help="exact estimator and GPS")
     p.add_argument(
+        "--report-tank",
+        action="store_true",
+        help="send the tank level (NAMED_VALUE_FLOAT TANK_L); PX4 sends none, nor by default this",
+    )
+    p.add_argument(
         "--fault",
         type=_fault,
         action="append",
@@ -188,6 +196,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         telemetry=args.telemetry,
         faults=tuple(faults),
         control_port=args.control_port,
+        report_tank=args.report_tank,
     )
 
 

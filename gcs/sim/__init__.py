@@ -30,9 +30,10 @@ Fidelity against px4-wire.md. Matched: HEARTBEAT identity (type 2, autopilot 12,
 semantics, AUTOPILOT_VERSION capabilities and version, every listed stream at its measured rate
 (changeable by SET_MESSAGE_INTERVAL, one-shot by REQUEST_MESSAGE), bytewise INT32 parameters
 and the listed defaults, UNSUPPORTED acks addressed to the sender, boot timing (heartbeat ~2 s,
-position/home ~3.5 s, armable ~5.5 s), auto-disarm after COM_DISARM_PRFLT, NAV_TAKEOFF param7
-AMSL (NaN → MIS_TAKEOFF_ALT), offboard only with a live stream, the first peer kept, ±0.5 m
-altitude wander at rest, a 10 m takeoff settling at ≈ 9.5–9.7 m.
+position/home ~3.5 s, armable ~5.5 s; SYS_STATUS health from the same checks as arming),
+auto-disarm after COM_DISARM_PRFLT, NAV_TAKEOFF param7 AMSL as given (NaN → MIS_TAKEOFF_ALT
+above the current altitude; no minimum), offboard only with a live stream, the first peer
+kept, ±0.5 m altitude wander at rest, a 10 m takeoff settling at ≈ 9.5–9.7 m.
 
 Deliberately different (each explained where implemented): no FTP capability (there is no file
 server), no OPEN_DRONE_ID_*, CURRENT_MODE or PROTOCOL_VERSION (not in pymavlink's common
@@ -40,7 +41,8 @@ dialect here), ≈ 75 parameters instead of ≈ 900 and no ``_HASH_CHECK``, garb
 the link, an INT32 parameter set as REAL32 is read as a number, no RC (manual modes refused;
 POSCTL only from MANUAL_CONTROL), a simplified failsafe framework, no jerk limit, geofence
 prediction, rally points or terrain, the hover-thrust estimator replaced by the tank-mass
-model, plus two extra streams: NAMED_VALUE_FLOAT "TANK_L"/"PUMP" and WIND_COV.
+model, plus two extra streams: NAMED_VALUE_FLOAT "PUMP" (and "TANK_L" only with
+``FleetConfig.report_tank``: PX4 reports no tank) and WIND_COV.
 
 Modules: :mod:`.px4` (identity, modes, rates), :mod:`.params`, :mod:`.physics` (cascade +
 model + estimator + ground), :mod:`.navigator` (auto modes), :mod:`.mission` (protocol,

@@ -13,16 +13,21 @@ component are ignored, a handler error is logged and dropped: no input changes t
 except a well-formed message meant for this vehicle.
 
 Boot (``BootTiming``, px4-wire.md): silent until the heartbeat time (~2 s), global position
-and home at ~3.5 s, pre-arm checks pass at ~5.5 s.
+and home at ~3.5 s, pre-arm checks pass at ~5.5 s. What SYS_STATUS reports healthy comes from
+the checks arming uses (``health_failures``): its GPS bit (MAVSDK's "global position OK") and
+PREARM_CHECK turn healthy together at ~5.5 s, so a GCS that arms once it is shown global
+position and home OK (MAVSDK's usual sequence) is accepted, and one that arms earlier is
+refused while it is shown not OK.
 
 Commands (COMMAND_LONG and COMMAND_INT; each gets a COMMAND_ACK addressed to the sender):
 ARM_DISARM (pre-arm checks: estimator ready, GNSS fix when the mode needs a position, home
 set, battery above BAT_CRIT_THR, mode can run, inside the geofence, motors healthy, GCS
 present when NAV_DLL_ACT is on; a refusal is TEMPORARILY_REJECTED with a STATUSTEXT saying
 why; as in PX4 v1.16 the force magic 21196 skips the checks only for disarm when the command
-is external), NAV_TAKEOFF (param7 AMSL, NaN → MIS_TAKEOFF_ALT above home), NAV_LAND,
-NAV_RETURN_TO_LAUNCH, DO_SET_MODE (custom main/sub), DO_REPOSITION (param2 bit 0 required
-as PX4 checks; lat/lon/alt NaN keep the current value), DO_CHANGE_SPEED, DO_SET_ACTUATOR and
+is external), NAV_TAKEOFF (param7 AMSL as given, NaN → MIS_TAKEOFF_ALT above the current
+altitude, never below it; no minimum, as PX4 v1.16), NAV_LAND, NAV_RETURN_TO_LAUNCH,
+DO_SET_MODE (custom main/sub), DO_REPOSITION (param2 bit 0 required as PX4 checks;
+lat/lon/alt NaN keep the current value), DO_CHANGE_SPEED, DO_SET_ACTUATOR and
 DO_SET_SERVO (the pump: SPR_PUMP_ACT / SPR_PUMP_SRV), MISSION_START, DO_SET_MISSION_CURRENT,
 DO_SET_HOME, DO_FLIGHTTERMINATION, PREFLIGHT_REBOOT_SHUTDOWN (reboot when disarmed),
 REQUEST_MESSAGE, SET/GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES. Anything else
@@ -51,8 +56,9 @@ never taken off. Home is set at boot, on arming and at takeoff.
 
 Pump: a flow fraction 0..1 from DO_SET_ACTUATOR (value ≤ 0 off, NaN unchanged) or
 DO_SET_SERVO (PWM between SPR_PWM_MIN and SPR_PWM_MAX); it only runs armed and is reset on
-disarm (PX4 outputs disarmed values). Flow = fraction · SPR_FLOW_MAX; the tank level goes out
-as NAMED_VALUE_FLOAT "TANK_L" (litres) and "PUMP" (fraction).
+disarm (PX4 outputs disarmed values). Flow = fraction · SPR_FLOW_MAX; the pump goes out as
+NAMED_VALUE_FLOAT "PUMP" (fraction) and, only with ``report_tank`` (``gcs sim --report-tank``),
+the tank level as "TANK_L" (litres): PX4 reports no tank, so by default neither does this.
 """
 
 from __future__ import annotations
@@ -183,6 +189,7 @@ class Autopilot:
         sticky_peer: bool = True,
         telemetry_profile: str = "px4",
         wall_epoch: float | None = None,
+        report_tank: bool = False,
     ) -> None:
         self.i = i
         self.instance = instance
@@ -196,6 +203,7 @@ class Autopilot:
         self.default_target = default_target
         self.sticky_peer = sticky_peer
         self.telemetry_profile = telemetry_profile
+        self.report_tank = report_tank  # send NAMED_VALUE_FLOAT "TANK_L" (PX4 sends none)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, instance, 0xA9]))
         self.params = ParamStore(param_table(vehicle, sys_id))
         self.wall_epoch = time.time() - now if wall_epoch is None else wall_epoch
@@ -286,6 +294,8 @@ class Autopilot:
     def global_valid(self, now: float) -> bool:
         if self.uptime(now) < self.boot.position:
             return False
+        if self.gps_fix(now):
+            return True  # from the moment the fix is back, not from the next tick
         return self.gps_lost_since is None or now - self.gps_lost_since < GPS_LOSS_GRACE
 
     @property
@@ -533,20 +543,18 @@ class Autopilot:
             self.statustext(R.MAV_SEVERITY_CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
             return R.MAV_RESULT_UNSUPPORTED
         if c == R.MAV_CMD_NAV_TAKEOFF:
-            alt_amsl = alt if math.isfinite(alt) else float("nan")
-            if math.isfinite(alt_amsl) and frame not in (
-                R.MAV_FRAME_GLOBAL,
-                R.MAV_FRAME_GLOBAL_INT,
-            ):
-                alt_amsl = alt + self.origin_alt + self.home_enu[2]
-            minimum = self.home_enu[2] + self.params["MIS_TAKEOFF_ALT"]
-            target = alt_amsl - self.origin_alt if math.isfinite(alt_amsl) else minimum
-            if target < minimum:
-                # As PX4's Takeoff::set_takeoff_position: never below MIS_TAKEOFF_ALT.
-                self.statustext(R.MAV_SEVERITY_INFO, "Using minimum takeoff altitude")
-                target = minimum
+            # param7 is the altitude AMSL, taken as given (PX4 v1.16 has no minimum); NaN
+            # leaves it to the navigator: MIS_TAKEOFF_ALT above the current altitude
+            # (Navigator._takeoff_altitude, which also keeps a target below the vehicle at
+            # its current altitude, as PX4's Takeoff::set_takeoff_position)
+            target: float | None = None
+            if math.isfinite(alt):
+                alt_amsl = alt
+                if frame not in (R.MAV_FRAME_GLOBAL, R.MAV_FRAME_GLOBAL_INT):
+                    alt_amsl = alt + self.origin_alt + self.home_enu[2]
+                target = float(alt_amsl - self.origin_alt)
             prev = self.nav.takeoff_alt
-            self.nav.takeoff_alt = float(target)
+            self.nav.takeoff_alt = target
             if self.request_mode(NavState.AUTO_TAKEOFF, now, force_reentry=True):
                 return R.MAV_RESULT_ACCEPTED
             self.nav.takeoff_alt = prev
@@ -803,24 +811,68 @@ class Autopilot:
 
     # -- arming ----------------------------------------------------------------------------------
 
+    def estimator_ready(self, now: float) -> bool:
+        """The estimator's start-up checks have passed (``BootTiming.prearm`` after boot).
+
+        Before that the position and home already exist (from ``BootTiming.position``), as on
+        PX4, but the GNSS checks that arming waits for have not passed yet.
+        """
+        return self.uptime(now) >= self.boot.prearm
+
+    def health_failures(self, now: float) -> dict[int, str]:
+        """The components failing their checks now: SYS_STATUS sensor bit → why.
+
+        PX4's health-and-arming checks, in the one place both of their outputs come from:
+        :func:`gcs.sim.telemetry.sys_status` reports a component healthy exactly when it is
+        not here, and :meth:`prearm_failure` refuses arming for these same failures. So what a
+        GCS is told is what arming does — MAVSDK's ``health()`` takes global position OK from
+        SYS_STATUS's GPS bit (present and healthy), home OK from any HOME_POSITION, armable
+        from the PREARM_CHECK bit: until the estimator is ready the GPS bit is unhealthy
+        ("estimator not ready"), so "global position and home OK" is never shown while arming
+        would be refused for it (PX4 files its GNSS arming checks under the GPS component).
+        """
+        S = MAV
+        out: dict[int, str] = {}
+        if not self.estimator_ready(now):
+            out[S.MAV_SYS_STATUS_SENSOR_GPS] = "estimator not ready"
+        elif not self.gps_fix(now):
+            out[S.MAV_SYS_STATUS_SENSOR_GPS] = "no GPS fix"
+        if not self._position_valid:
+            out[S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL] = "no valid position"
+        if self.phys.motor_failed[self.i]:
+            out[S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS] = "motor failure detected"
+        frac = self.battery_fraction()
+        if frac <= self.params["BAT_CRIT_THR"]:
+            out[S.MAV_SYS_STATUS_SENSOR_BATTERY] = f"battery critically low ({frac * 100:.0f}%)"
+        outside = self.fence is not None and not self.fence.empty and not self._inside_fence()
+        if self.fence_breached or outside:
+            out[S.MAV_SYS_STATUS_GEOFENCE] = "vehicle outside geofence"
+        return out
+
     def prearm_failure(self, now: float, state: NavState | None = None) -> str | None:
-        """Why arming would be refused now in ``state`` (default: the current mode), or None."""
+        """Why arming would be refused now in ``state`` (default: the current mode), or None.
+
+        The component checks come from :meth:`health_failures` (what SYS_STATUS reports), the
+        rest are about the mode and the links; the same answer is SYS_STATUS's PREARM_CHECK.
+        """
+        S = MAV
         state = self.user_mode if state is None else state
-        if self.uptime(now) < self.boot.prearm:
-            return "estimator not ready"
+        failing = self.health_failures(now)
+        if not self.estimator_ready(now):
+            return failing[S.MAV_SYS_STATUS_SENSOR_GPS]
         if self.phys.crashed[self.i]:
             return "crash detected, reboot required"
         needs_pos = state not in (NavState.AUTO_LAND, NavState.DESCEND)
         if state == NavState.OFFBOARD and self.offboard_sp is not None:
             needs_pos = self.offboard_sp[0] == "traj"
-        if not self.gps_fix(now) and (needs_pos or self.params.int("COM_ARM_WO_GPS") == 0):
-            return "no GPS fix"
+        gps = failing.get(S.MAV_SYS_STATUS_SENSOR_GPS)
+        if gps is not None and (needs_pos or self.params.int("COM_ARM_WO_GPS") == 0):
+            return gps
         if not self.home_set and state in (NavState.AUTO_RTL, NavState.AUTO_MISSION):
             return "home position not set"
-        if self.battery_fraction() <= self.params["BAT_CRIT_THR"]:
-            return f"battery critically low ({self.battery_fraction() * 100:.0f}%)"
-        if self.phys.motor_failed[self.i]:
-            return "motor failure detected"
+        for bit in (S.MAV_SYS_STATUS_SENSOR_BATTERY, S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS):
+            if bit in failing:
+                return failing[bit]
         if self.params.int("NAV_DLL_ACT") != 0 and self.gcs_lost:
             return "no connection to the ground station"
         if state in (NavState.AUTO_RTL, NavState.AUTO_LAND, NavState.DESCEND, NavState.TERMINATION):
@@ -828,9 +880,7 @@ class Autopilot:
         reason = self.mode_can_run(state, now)
         if reason is not None:
             return f"{NAV_STATE_NAMES[state]} mode not available: {reason}"
-        if self.fence is not None and not self.fence.empty and not self._inside_fence():
-            return "vehicle outside geofence"
-        return None
+        return failing.get(S.MAV_SYS_STATUS_GEOFENCE)
 
     def arm(self, now: float) -> bool:
         if self.armed:

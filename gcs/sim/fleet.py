@@ -87,6 +87,7 @@ class FleetConfig:
     sticky_peer: bool = True
     faults: tuple[FaultSpec, ...] = ()
     control_port: int | None = None
+    report_tank: bool = False  # NAMED_VALUE_FLOAT "TANK_L" (PX4 reports no tank level)
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -189,6 +190,7 @@ class SimFleet:
                     sticky_peer=cfg.sticky_peer,
                     telemetry_profile=cfg.telemetry,
                     wall_epoch=wall_epoch,
+                    report_tank=cfg.report_tank,
                 )
             )
         for spec in cfg.faults:

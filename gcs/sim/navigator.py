@@ -15,7 +15,9 @@ Modes, with PX4's parameters:
 
 - Hold (AUTO.LOITER): stop at the braking point ``p + v|v|/(2a)``, or fly to a DO_REPOSITION
   target at its speed (default MPC_XY_CRUISE) and hold there.
-- Takeoff: climb at MPC_TKO_SPEED above the start point to the target altitude; done within
+- Takeoff: climb at MPC_TKO_SPEED above the start point to the target altitude (NAV_TAKEOFF's
+  AMSL altitude as given, else MIS_TAKEOFF_ALT above the current altitude; never below the
+  current altitude, as PX4 v1.16, which has no minimum take-off altitude); done within
   NAV_MC_ALT_RAD of it, then Hold at the braking point — which is why a 10 m takeoff settles
   at ≈ 9.5 m (px4-wire.md: 9.3–9.7 m).
 - Land: hold the entry point horizontally, descend at MPC_Z_V_AUTO_DN above MPC_LAND_ALT1,
@@ -252,8 +254,7 @@ class Navigator:
                 self.phase = "reposition"
         elif mode == NavState.AUTO_TAKEOFF:
             self.phase = "climb"
-            alt = self.takeoff_alt if self.takeoff_alt is not None else self._default_takeoff()
-            self.target = np.array([*self._est_p[:2], alt])
+            self.target = np.array([*self._est_p[:2], self._takeoff_altitude()])
         elif mode in (NavState.AUTO_LAND, NavState.DESCEND):
             self.phase = "land"
             self.target = self.braking_point()
@@ -266,7 +267,24 @@ class Navigator:
             self.target = self.braking_point()
 
     def _default_takeoff(self) -> float:
+        """The take-off a mission started on the ground inserts: MIS_TAKEOFF_ALT above home."""
         return self.ap.home_enu[2] + self._p("MIS_TAKEOFF_ALT")
+
+    def _takeoff_altitude(self) -> float:
+        """PX4 v1.16's Takeoff::set_takeoff_position: the commanded altitude as given, else
+        MIS_TAKEOFF_ALT above the current altitude; never below the current altitude."""
+        here = float(self._est_p[2])
+        alt = self.takeoff_alt
+        if alt is None:
+            default = self._p("MIS_TAKEOFF_ALT")
+            alt = here + default
+            self.ap.statustext(
+                MAV.MAV_SEVERITY_INFO, f"Using default takeoff altitude: {default:.1f} m"
+            )
+        if alt < here:
+            alt = here
+            self.ap.statustext(MAV.MAV_SEVERITY_CRITICAL, "Already higher than takeoff altitude")
+        return alt
 
     # -- per tick ------------------------------------------------------------------------------
 

@@ -11,12 +11,17 @@ What each message carries where PX4 differs in detail:
   (PX4 stops them too).
 - GPS_RAW_INT: the estimate's error plus white noise (σ = ``NoiseConfig.gps_sigma``), fix 3 with
   16 satellites, fix 1 (no fix) during a GPS-loss fault.
+- SYS_STATUS health: a component is healthy unless ``Autopilot.health_failures`` names it, and
+  PREARM_CHECK unless ``Autopilot.prearm_failure`` refuses: the checks arming itself uses, so
+  the GPS bit turns healthy (MAVSDK's "global position OK") when arming would accept, not at
+  the first fix.
 - BATTERY_STATUS: the pack voltage in ``voltages[0]`` (mV, cells unknown: PX4's convention when
   it does not measure cells), 14S from a linear 3.5–4.2 V/cell curve on the model's energy.
 - HIGHRES_IMU: specific force from the last physics step, gyro exact, the magnetic field a
   fixed NED vector rotated into the body.
 - ODOMETRY: pose in LOCAL_NED, velocity in BODY_FRD (PX4's choice), covariances unknown (NaN).
-- The spray tank: NAMED_VALUE_FLOAT ``TANK_L`` (litres left) and ``PUMP`` (flow fraction 0..1),
+- The spray tank: NAMED_VALUE_FLOAT ``TANK_L`` (litres left; only with ``--report-tank``, as
+  PX4 reports no tank) and ``PUMP`` (flow fraction 0..1),
   at 1 Hz by default (SET_MESSAGE_INTERVAL on id 251 changes both). Why this message: common.xml
   has no tank or fuel-level message in this MAVLink version (FUEL_STATUS is not in it), PX4 has no
   sprayer module, and BATTERY_STATUS with a second instance would be read as a battery by every
@@ -196,16 +201,9 @@ def sys_status(ap: Autopilot, now: float) -> Any:
         present |= S.MAV_SYS_STATUS_GEOFENCE
     enabled = present
     health = present
-    if not ap.gps_fix(now):
-        health &= ~S.MAV_SYS_STATUS_SENSOR_GPS
-    if not ap.position_valid:
-        health &= ~S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    if ap.phys.motor_failed[ap.i]:
-        health &= ~S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    if ap.battery_warning >= 2:
-        health &= ~S.MAV_SYS_STATUS_SENSOR_BATTERY
-    if ap.fence_breached:
-        health &= ~S.MAV_SYS_STATUS_GEOFENCE
+    # the same checks that gate arming (Autopilot.health_failures / prearm_failure)
+    for bit in ap.health_failures(now):
+        health &= ~bit
     if ap.prearm_failure(now) is not None:
         health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
     total = ap.rx_packets + ap.rx_errors
@@ -671,11 +669,14 @@ def wind_cov(ap: Autopilot, now: float) -> Any:
 
 
 def tank_values(ap: Autopilot, now: float) -> list[Any]:
+    """The sprayer's NAMED_VALUE_FLOATs: "PUMP", and "TANK_L" first only with
+    ``Autopilot.report_tank`` (PX4 reports no tank: the ground station estimates it)."""
     ms = _ms(ap, now)
-    return [
-        ap.mav.named_value_float_encode(ms, TANK_VALUE_NAME.encode(), float(ap.phys.tank_l[ap.i])),
-        ap.mav.named_value_float_encode(ms, PUMP_VALUE_NAME.encode(), float(ap.phys.pump[ap.i])),
-    ]
+    pump = ap.mav.named_value_float_encode(ms, PUMP_VALUE_NAME.encode(), float(ap.phys.pump[ap.i]))
+    if not ap.report_tank:
+        return [pump]
+    tank = float(ap.phys.tank_l[ap.i])
+    return [ap.mav.named_value_float_encode(ms, TANK_VALUE_NAME.encode(), tank), pump]
 
 
 def _tank_first(ap: Autopilot, now: float) -> Any:

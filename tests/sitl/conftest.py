@@ -329,3 +329,13 @@ def flying(
         return fleet, link
 
     return make
+
+
+@pytest.fixture
+def mavsdk_gcs() -> Iterator[Any]:
+    """A MAVSDK ground station (the native v4 binding), destroyed after the test."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    yield m
+    m.destroy()

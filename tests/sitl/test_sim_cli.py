@@ -52,10 +52,12 @@ def test_register_and_arguments_map_to_the_fleet_config():
     assert (FaultKind.PACKET_LOSS, None, 0.0, None, 5.0) in kinds
     lat1, lon1 = cfg.home_of(1)
     assert lat1 == pytest.approx(47.5, abs=1e-7) and lon1 > 8.25
+    assert not cfg.report_tank  # as PX4: no tank level unless asked for
     # the brief's spelling works too
     args = _parse("--count", "2", "--lat", "10", "--lon", "20", "--local-base-port", "0")
     cfg = cli_sim.config_from_args(args)
     assert (cfg.count, cfg.home_lat, cfg.home_lon, cfg.local_base_port) == (2, 10.0, 20.0, None)
+    assert cli_sim.config_from_args(_parse("--report-tank")).report_tank
 
 
 @pytest.mark.parametrize(
@@ -103,6 +105,7 @@ def test_child_process_with_control_interface(free_udp_base, gcs_link):
             "fast",
             "--control-port",
             "0",
+            "--report-tank",  # the tank fault and refill below are read from TANK_L
         ]
     ) as sim:
         eps = sim.endpoints

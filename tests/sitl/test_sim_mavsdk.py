@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
-from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk import Mavsdk
 from mavsdk.plugins.action.action import Action, ActionError, ActionResult
 from mavsdk.plugins.mission_raw.mission_raw import MissionItem, MissionRaw
 from mavsdk.plugins.offboard.offboard import Offboard, OffboardError, PositionNedYaw
@@ -25,13 +25,6 @@ def _until(fn: Callable[[], bool], timeout: float, what: str) -> None:
             return
         time.sleep(0.05)
     raise TimeoutError(f"{what}: not within {timeout} s")
-
-
-@pytest.fixture
-def mavsdk_gcs() -> Iterator[Mavsdk]:
-    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    yield m
-    m.destroy()
 
 
 def _systems(m: Mavsdk, urls: list[str], n: int) -> dict[int, object]:

@@ -435,7 +435,7 @@ def test_geofence_breach_holds(flying):
 
 
 def test_mission_flies_waypoints_with_pump_and_speed(sim_fleet, gcs_link):
-    fleet = sim_fleet(1, speedup=3.0)
+    fleet = sim_fleet(1, speedup=3.0, report_tank=True)  # the tank level is asserted on
     link = gcs_link(fleet.endpoints[0].target[1])
     link.heartbeat()
     fleet.wait_ready(30)
@@ -494,7 +494,7 @@ def test_mission_flies_waypoints_with_pump_and_speed(sim_fleet, gcs_link):
 
 
 def test_spray_tank_empties_and_mass_falls(flying):
-    fleet, link = flying(4.0, speedup=2.0)
+    fleet, link = flying(4.0, speedup=2.0, report_tank=True)
     link.param_set("SPR_FLOW_MAX", 150.0)  # 2.5 L/s: the 10 L tank lasts 4 s
     m0 = fleet.snapshot(0)[0]["mass_kg"]
     mark = link.mark()
@@ -571,7 +571,7 @@ def test_link_sticks_to_the_first_gcs_that_spoke(sim_fleet, gcs_link, free_udp_b
     assert fleet.snapshot(0)[0]["peer"][1] == fleet.endpoints[0].target[1]
 
 
-def test_px4_refuses_a_mistyped_param_and_raises_a_low_takeoff(sim_fleet, gcs_link):
+def test_px4_refuses_a_mistyped_param_and_stays_down_on_a_relative_takeoff(sim_fleet, gcs_link):
     """Two ways GCS code breaks on a real PX4: wrong PARAM_SET type, relative takeoff alt."""
     fleet = sim_fleet(1, speedup=2.0)
     link = gcs_link(fleet.endpoints[0].target[1])
@@ -582,13 +582,35 @@ def test_px4_refuses_a_mistyped_param_and_raises_a_low_takeoff(sim_fleet, gcs_li
     link.wait("STATUSTEXT", lambda m: "param types mismatch" in m.text, since=mark, timeout=3)
     assert not link.collect("PARAM_VALUE", mark)
     assert fleet.call(lambda f: f.vehicles[0].params["NAV_DLL_ACT"]) == 0
-    # NAV_TAKEOFF with param7 10 m, meant relative but AMSL (home is 488 m): PX4 climbs to
-    # MIS_TAKEOFF_ALT above home instead of sitting armed on the ground.
+    # NAV_TAKEOFF with param7 10 m, meant relative but AMSL (home is 488 m): PX4 v1.16 accepts
+    # it, keeps the vehicle at its current altitude (it has no minimum take-off altitude), so
+    # it sits armed on the ground in Hold until the pre-flight auto-disarm.
     fleet.wait_ready()
     assert link.arm().result == 0
     mark = link.mark()
     nan = float("nan")
     ack = link.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, 10.0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    link.wait("STATUSTEXT", lambda m: "minimum takeoff altitude" in m.text, since=mark, timeout=3)
-    link.wait_until(lambda: link.rel_alt() > 2.0, 15, "climb to MIS_TAKEOFF_ALT (2.5 m)")
+    link.wait("STATUSTEXT", lambda m: "Already higher than takeoff altitude" in m.text, since=mark)
+    link.wait_until(lambda: fleet.snapshot(0)[0]["mode"] == "Hold", 3, "back in Hold")
+    snap = fleet.snapshot(0)[0]
+    assert snap["armed"] and snap["landed"] and link.rel_alt() < 0.7
+    link.wait_until(lambda: not fleet.snapshot(0)[0]["armed"], 15, "auto-disarm (COM_DISARM_PRFLT)")
+    assert fleet.snapshot(0)[0]["uptime"] > 10.0, "armed on the ground for COM_DISARM_PRFLT"
+
+
+def test_no_tank_level_unless_asked_for_as_on_px4(sim_fleet, gcs_link):
+    """PX4 sends no tank level: gcs.sim neither, unless ``report_tank`` (``--report-tank``);
+    the pump's NAMED_VALUE_FLOAT goes out either way."""
+    for report, want in ((False, set()), (True, {"TANK_L"})):
+        fleet = sim_fleet(1, report_tank=report)
+        link = gcs_link(fleet.endpoints[0].target[1])
+        link.heartbeat()
+        mark = link.mark()
+
+        def pumps(mark: int = mark, link=link) -> int:
+            return sum(m.name == "PUMP" for m in link.collect("NAMED_VALUE_FLOAT", mark))
+
+        link.wait_until(lambda pumps=pumps: pumps() >= 3, 10, "three PUMP values (1 Hz)")
+        names = {m.name for m in link.collect("NAMED_VALUE_FLOAT", mark)}
+        assert names == {"PUMP"} | want, (report, names)
