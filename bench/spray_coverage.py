@@ -64,6 +64,7 @@ import numpy as np
 import tracking  # bench/tracking.py: the same air and controller configs
 
 from gcs.control.closed_loop import SimConfig, simulate
+from gcs.control.model import VehicleParams
 from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission import MissionConfig, MissionRuntime, Phase
@@ -258,7 +259,10 @@ async def _fly(
     try:
         await asyncio.gather(*(link.connect(timeout=30) for link in links))
         await asyncio.gather(*(link.identify() for link in links))
-        cfg = MissionConfig(time_scale=args.speedup, rate_hz=args.rate_hz)
+        # the simulated tanks leave full and, like PX4's, report no level: the runtime
+        # estimates it from this fill and the pump it commands
+        full = VehicleParams().tank_capacity_l
+        cfg = MissionConfig(time_scale=args.speedup, rate_hz=args.rate_hz, tank_fill_l=full)
         rt = MissionRuntime(plan, links, cfg)
         maps = {
             k: LiveCoverage.from_plan(plan, field.sprayable(), resolution=RESOLUTION)

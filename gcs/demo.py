@@ -26,6 +26,7 @@ from gcs.geo import LocalFrame
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = {"max_deviation_m": 0.12, "over_sprayed_pct": 0.31, "missed_pct": 0.34, "op_s": 239.0}
+TANK_FILL_L = 10.0  # the simulated tank (gcs.control.model.VehicleParams.tank_capacity_l), full
 
 
 def _free_base(n: int) -> int:
@@ -133,11 +134,14 @@ def run(args: argparse.Namespace) -> int:
             f"over-sprayed {m['predicted_over_sprayed_pct']:.2f} %"
         )
         ids = [v["id"] for v in _ok(api.get("/vehicles"))]
-        mission = _ok(api.post("/missions", json={"plan_id": plan["id"], "vehicle_ids": ids}))["id"]
+        # the simulated tanks leave full; like PX4 they report no level, so the service
+        # estimates it from the pump it commands, starting from this fill
+        body = {"plan_id": plan["id"], "vehicle_ids": ids, "tank_fill_l": TANK_FILL_L}
+        mission = _ok(api.post("/missions", json=body))["id"]
         _ok(api.post(f"/missions/{mission}/start"))
         print(f"\nmission {mission} started — dashboard: {base}/   (API key: {key})\n")
         state, last = "preflight", 0.0
-        while state not in ("completed", "aborted", "failed"):
+        while state not in ("completed", "incomplete", "aborted", "failed"):
             time.sleep(1.0)
             st = _ok(api.get(f"/missions/{mission}"))
             state = st["state"]

@@ -2,10 +2,11 @@
 
 A key arrives as ``X-API-Key: <key>`` or ``Authorization: Bearer <key>``; its role comes from
 ``Settings.api_keys``. Two roles: ``farm-system`` may create and read fields, plans and
-missions; ``operator`` may also delete and fly (start, pause, resume, abort, RTL). No key →
-401, a role that may not → 403. Keys are compared in constant time and never logged (the
-access log shows paths, and keys never travel in a URL: the WebSocket sends its key as its
-first message). With no key configured every request is refused, unless
+missions, give a vehicle's tank fill and ``finish`` a mission (stop waiting for refills: it
+commands no vehicle); ``operator`` may also delete and fly (start, pause, resume, abort,
+RTL). No key → 401, a role that may not → 403. Keys are compared in constant time and never
+logged (the access log shows paths, and keys never travel in a URL: the WebSocket sends its
+key as its first message). With no key configured every request is refused, unless
 ``GCS_AUTH_REQUIRED=false`` (a bench or a demo on loopback).
 """
 
@@ -20,10 +21,10 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 
 from gcs.config import Role, Settings
 
-Need = Literal["read", "create", "operate"]
+Need = Literal["read", "create", "operate", "finish"]
 ALLOWED: dict[Role, frozenset[Need]] = {
-    "farm-system": frozenset({"read", "create"}),
-    "operator": frozenset({"read", "create", "operate"}),
+    "farm-system": frozenset({"read", "create", "finish"}),
+    "operator": frozenset({"read", "create", "operate", "finish"}),
 }
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from gcs.planning.plan import ApfParams, PlanParams
 
@@ -159,6 +159,44 @@ class MissionCreate(Strict):
     refly_min_area_m2: float = Field(
         1.0, gt=0, le=10_000, description="missed regions smaller than this are left [m²]"
     )
+    tank_fill_l: float | list[float | None] | dict[str, float] | None = Field(
+        None,
+        description="litres in each tank at the start (vehicles that report no tank level, as "
+        "PX4: the service estimates it from the pump it commands): one for all, a list in "
+        "vehicle_ids order (null: none given), or vehicle id → litres; stored as a list. "
+        "At most the plan's tank_capacity_l. null: what each vehicle's estimate holds, else "
+        "the plan's tank_capacity_l",
+    )
+
+    @field_validator("tank_fill_l", mode="before")
+    @classmethod
+    def _fill_shape(cls, v: Any) -> Any:
+        """The shape only (the values, against the plan, are the route's to check, so that
+        the error names the element): a number, a list of numbers or nulls, an object."""
+
+        def number(x: Any) -> bool:
+            return isinstance(x, int | float) and not isinstance(x, bool)
+
+        ok = (
+            v is None
+            or number(v)
+            or (isinstance(v, list) and all(x is None or number(x) for x in v))
+            or (isinstance(v, dict) and all(number(x) for x in v.values()))
+        )
+        if not ok:
+            raise ValueError(
+                "a number of litres, a list of them in vehicle_ids order (null: none given), "
+                "or an object vehicle id → litres"
+            )
+        return v
+
+
+class TankFill(Strict):
+    """A vehicle's tank holds this now (filled or refilled on the ground)."""
+
+    fill_l: float = Field(
+        ge=0, le=100, allow_inf_nan=False, description="litres in the tank now [l]"
+    )
 
 
 class MissionVehicleOut(BaseModel):
@@ -181,6 +219,17 @@ class MissionOut(BaseModel):
     breakpoints: list[Any]
     flying: bool = Field(description="flown by this process right now")
     tlog_path: str | None
+    sorties: list[dict[str, Any]] | None = Field(
+        None,
+        description="per vehicle, the sorties its start planned for the tank aboard (split "
+        "where the tank cannot spray its share: where each breaks off to refill); null "
+        "before the preflight passed",
+    )
+    left: dict[str, Any] | None = Field(
+        None,
+        description="what the mission leaves unsprayed (missed m² and %, the breakpoints "
+        "left unflown); null while nothing is",
+    )
 
 
 class EventOut(BaseModel):

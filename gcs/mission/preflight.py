@@ -2,9 +2,13 @@
 
 Checks, per vehicle, on the link's latest state: ``heartbeat`` (heard within
 ``max_silence_s``), ``gps`` (fix type ≥ 3, i.e. 3D), ``home`` (home position known), ``battery``
-(≥ ``min_battery_pct``; NaN — not reported — fails), ``tank`` (≥ ``min_tank_l``; NaN fails
-only when ``require_tank``), ``mode`` (decoded to a known mode, i.e. the autopilot's brand is
-understood), ``disarmed`` (not already armed by someone else).
+(≥ ``min_battery_pct``; NaN — not reported — fails), ``tank`` (≥ ``min_tank_l``, the level
+reported or else estimated from a given fill, :mod:`gcs.vehicle.tank`; unknown fails only when
+``require_tank``, naming what to do: give a fill), ``mode`` (decoded to a known mode, i.e. the
+autopilot's brand is understood), ``disarmed`` (not already armed by someone else),
+``armable`` (where the autopilot says whether its own pre-arm checks pass: SYS_STATUS's
+PREARM_CHECK bit, MAVSDK's ``is_armable``; PX4 refused re-arming after a landing for over
+30 s, and a resume accepted then failed its take-off instead of saying so).
 """
 
 from __future__ import annotations
@@ -14,6 +18,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from gcs.vehicle.telemetry import VehicleState
+
+TANK_UNKNOWN = (
+    "tank level unknown: the vehicle reports none and no fill was given (give the mission's "
+    "tank_fill_l, POST /api/v1/vehicles/{id}/tank, or the plan's tank_capacity_l)"
+)
+TANK_REFILL = "refill it and give the fill (POST /api/v1/vehicles/{id}/tank)"
 
 
 @dataclass(frozen=True)
@@ -58,11 +68,16 @@ def check_vehicle(
         fail("battery", f"{s.battery_pct:.0f} % < {min_battery_pct:.0f} %")
     if math.isnan(s.tank_l):
         if require_tank:
-            fail("tank", "tank level not reported")
+            fail("tank", TANK_UNKNOWN)
     elif s.tank_l < min_tank_l:
-        fail("tank", f"{s.tank_l:.2f} L < {min_tank_l:.2f} L")
+        if s.tank_source == "estimated":
+            fail("tank", f"≈{s.tank_l:.2f} L (estimated) < {min_tank_l:.2f} L: {TANK_REFILL}")
+        else:
+            fail("tank", f"{s.tank_l:.2f} L < {min_tank_l:.2f} L")
     if s.mode == "UNKNOWN":
         fail("mode", "autopilot mode not understood")
     if s.armed:
         fail("disarmed", "already armed")
+    elif s.armable is False:  # PX4 refused re-arming for 30 s after a landing, for one
+        fail("armable", "the autopilot's own pre-arm checks fail (its console or log says why)")
     return out

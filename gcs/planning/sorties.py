@@ -8,7 +8,11 @@ operator's resume flies it on from τ_k (:mod:`gcs.mission.runtime`).
 
 Liquid. The pump's flow along the trajectory, ``q(t)`` l/min (:mod:`gcs.planning.dose` for a
 target rate at the planned speed, else full flow), integrated from the sortie's start:
-``V(τ) = ∫ q dt / 60``. A sortie ends before ``V > C − c``.
+``V(τ) = ∫ q dt / 60``. A sortie ends before ``V > C − c``. The first sortie may start with
+less than a full tank (``aboard_l``: what a vehicle has aboard when the mission starts, reported
+or estimated, :mod:`gcs.vehicle.tank`) and every later one from what a refill puts in
+(``refill_l``, default ``C``): the runtime splits a share that way when the tank aboard cannot
+spray it (:meth:`gcs.mission.runtime.MissionRuntime.tank_sorties`).
 
 Energy. Momentum-theory rotor power at the current mass plus avionics and pump
 (:func:`gcs.control.model.rotor_power`, the model the simulator flies; mass = dry mass + the
@@ -60,6 +64,14 @@ def flow_along(speed: np.ndarray, spray: np.ndarray, params: PlanParams) -> np.n
     return np.where(spray, frac * params.pump_flow_max_l_min, 0.0)
 
 
+def litres_along(
+    t: np.ndarray, speed: np.ndarray, spray: np.ndarray, params: PlanParams
+) -> np.ndarray:
+    """Planned liquid [l] per sample step (the first 0): ``cumsum`` gives ``V(t)``."""
+    dt = np.diff(t, prepend=t[0])
+    return flow_along(speed, spray, params) * dt / 60.0
+
+
 def plan_sorties(
     t: np.ndarray,
     xy: np.ndarray,
@@ -68,22 +80,30 @@ def plan_sorties(
     params: PlanParams,
     vehicle: VehicleParams | None = None,
     home: tuple[float, float] = (0.0, 0.0),
+    aboard_l: float | None = None,
+    refill_l: float | None = None,
 ) -> Sorties:
     """Breaks of one drone's trajectory (samples ``t``, ``xy`` (K, 2), ``speed``, ``spray``)
-    for the tank and battery in ``params`` (:class:`gcs.planning.plan.PlanParams`)."""
+    for the tank and battery in ``params`` (:class:`gcs.planning.plan.PlanParams`); the first
+    sortie starts with ``aboard_l`` in the tank, every later one with ``refill_l`` (both
+    default the plan's ``tank_capacity_l``; one given without the other stands for both)."""
     vp = vehicle or VehicleParams()
-    cap = params.tank_capacity_l
+    refill = refill_l if refill_l is not None else params.tank_capacity_l
+    refill = refill if refill is not None else aboard_l
+    first = aboard_l if aboard_l is not None else refill
     batt = params.battery_capacity_wh
-    if cap is None and batt is None:
+    if refill is None and batt is None:
         return Sorties([], [], [], 0.0)
-    tank = cap if cap is not None else vp.tank_capacity_l
-    usable_l = (cap - params.tank_reserve_l) if cap is not None else np.inf
+    tank = refill if refill is not None else vp.tank_capacity_l
+    first_tank = first if first is not None else tank
+    reserve = params.tank_reserve_l
+    usable_l = (refill - reserve) if refill is not None else np.inf
+    first_l = (first - reserve) if first is not None else np.inf
     usable_wh = batt * (1.0 - params.battery_reserve_pct / 100.0) if batt is not None else np.inf
     if usable_l <= 0 or usable_wh <= 0:
         raise ValueError("the reserves leave nothing to fly with")
-    q = flow_along(speed, spray, params)
     dt = np.diff(t, prepend=t[0])
-    litres = q * dt / 60.0  # per sample step
+    litres = litres_along(t, speed, spray, params)  # per sample step
     h = params.spray_height
     v_home = params.speed
 
@@ -103,15 +123,16 @@ def plan_sorties(
     k = 0
     n = len(t)
     while k0 < n - 1:
+        full, cap_l = (first_tank, first_l) if not per_l else (tank, usable_l)
         used_l = 0.0
-        used_wh = leg_wh(xy[k0], tank)
+        used_wh = leg_wh(xy[k0], full)
         k = k0
         while k + 1 < n:
             step_l = float(litres[k + 1])
-            p = power(tank - used_l, step_l > 0)
+            p = power(full - used_l, step_l > 0)
             step_wh = p * float(dt[k + 1]) / 3600.0
-            back = leg_wh(xy[k + 1], tank - used_l - step_l)
-            if used_l + step_l > usable_l or used_wh + step_wh + back > usable_wh:
+            back = leg_wh(xy[k + 1], full - used_l - step_l)
+            if used_l + step_l > cap_l or used_wh + step_wh + back > usable_wh:
                 break
             used_l += step_l
             used_wh += step_wh
@@ -122,7 +143,7 @@ def plan_sorties(
                 "for the way out and back"
             )
         per_l.append(used_l)
-        per_wh.append(used_wh + leg_wh(xy[k], tank - used_l))
+        per_wh.append(used_wh + leg_wh(xy[k], full - used_l))
         if k >= n - 1:
             break
         breaks.append(float(t[k]))

@@ -54,12 +54,20 @@ from sqlalchemy import (
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 MissionState = Literal[
-    "created", "preflight", "running", "paused", "completed", "aborted", "failed", "interrupted"
+    "created",
+    "preflight",
+    "running",
+    "paused",
+    "completed",
+    "incomplete",  # ended with part of the field unflown (a dry tank given up: ``finish``)
+    "aborted",
+    "failed",
+    "interrupted",
 ]
 EventKind = Literal["transition", "failsafe", "refusal", "operator", "info", "fault"]
 MISSION_STATES: frozenset[str] = frozenset(get_args(MissionState))
 IN_FLIGHT_STATES: frozenset[str] = frozenset({"preflight", "running", "paused"})
-ENDED_STATES: frozenset[str] = frozenset({"completed", "aborted", "failed"})
+ENDED_STATES: frozenset[str] = frozenset({"completed", "incomplete", "aborted", "failed"})
 EVENT_KINDS: frozenset[str] = frozenset(get_args(EventKind))
 
 NAMING_CONVENTION = {

@@ -478,8 +478,8 @@ class Store:
         """Record a mission's new state; None if the mission is unknown.
 
         Stamps not given are filled in: ``started_utc`` on first entering ``running``,
-        ``ended_utc`` on first entering completed/aborted/failed. Which moves are allowed is
-        the mission runtime's business, not the store's.
+        ``ended_utc`` on first entering an ended state (``ENDED_STATES``). Which moves are
+        allowed is the mission runtime's business, not the store's.
         """
         _state(state)
         with self._tx() as s:

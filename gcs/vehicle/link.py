@@ -132,6 +132,15 @@ class VehicleLink(abc.ABC):
         """Leave offboard into Hold."""
         return await self.hold()
 
+    def setpoint_altitude(self, alt_rel: float) -> tuple[bool, float]:
+        """(AMSL?, altitude) to send for ``alt_rel`` m above home: home's AMSL altitude plus
+        it where the autopilot's relative frame is not to be trusted (the behaviour says) and
+        home is known, else ``alt_rel`` itself."""
+        home = self.tracker.state.home
+        if self.behaviour.setpoint_alt_amsl and home is not None and math.isfinite(home[2]):
+            return True, home[2] + alt_rel
+        return False, alt_rel
+
     @abc.abstractmethod
     def send_setpoint(self, sp: PositionSetpoint) -> None:
         """A global position (+ velocity/accel feed-forward, yaw) setpoint; non-blocking."""
@@ -150,9 +159,29 @@ class VehicleLink(abc.ABC):
     def send_attitude(self, q_ned_frd: Sequence[float], thrust: float) -> None:
         """SET_ATTITUDE_TARGET: quaternion (w, x, y, z) FRD→NED and normalised thrust."""
 
-    @abc.abstractmethod
     async def set_pump(self, fraction: float) -> bool:
-        """Pump flow fraction 0 (off) … 1."""
+        """Pump flow fraction 0 (off) … 1. Every command goes through here so the tank
+        estimate (:mod:`gcs.vehicle.tank`) counts it from when it is sent; one the autopilot
+        refuses is taken back. The backend sends it (:meth:`_send_pump`)."""
+        seq = self.tracker.tank_pump(fraction)
+        ok = await self._send_pump(fraction)
+        if not ok:
+            self.tracker.tank_refused(seq)
+        return ok
+
+    @abc.abstractmethod
+    async def _send_pump(self, fraction: float) -> bool:
+        """Send the pump command (the backend's part of :meth:`set_pump`)."""
+
+    def fill_tank(self, litres: float) -> None:
+        """The operator's or the farm system's word: the tank holds ``litres`` now (a refill,
+        or the fill a mission starts from). ValueError if not a volume ≥ 0."""
+        self.tracker.tank_fill(litres)
+
+    def set_tank_model(self, flow_max_l_min: float, time_scale: float) -> None:
+        """What the tank estimate integrates with: the pump's flow at full command [l/min]
+        and mission seconds per wall second (a simulator's speed-up)."""
+        self.tracker.tank_model(flow_max_l_min, time_scale)
 
     @abc.abstractmethod
     async def upload_mission(self, items: Sequence[MissionItem], mission_type: int = 0) -> bool:

@@ -19,6 +19,10 @@ the positions the autopilot reported, not between snapshots polled at the map's 
 and a pump switch was located to within that).
 Link quality is the fraction of expected heartbeats heard over the last 5 s (1 Hz expected),
 clipped to [0, 1]; it is a coarse health figure, not a packet-loss measurement.
+Tank: ``tank_l`` is the level the vehicle reports (``tank_source`` "reported": gcs.sim with
+``--report-tank``, a sprayer that sends one) and wins wherever there is one; else the
+tracker's :class:`gcs.vehicle.tank.TankEstimate` (fed with every pump command the link sends
+and with the armed state heard here), "estimated"; else NaN, "unknown".
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 
 from gcs.geo import LocalFrame, wrap_pi
+from gcs.vehicle.tank import TankEstimate, TankSource
 
 NAN = math.nan
 
@@ -55,10 +60,12 @@ class VehicleState:
     in_air: bool = False
     battery_pct: float = NAN
     battery_v: float = NAN
-    tank_l: float = NAN
+    tank_l: float = NAN  # litres: reported, else estimated (``tank_source``), else NaN
+    tank_source: TankSource = "unknown"
     pump: float = NAN
     wind_enu: tuple[float, float, float] = (NAN, NAN, NAN)  # the autopilot's estimate, m/s
     gps_fix: int = 0  # GPS_FIX_TYPE: 3 = 3D
+    armable: bool | None = None  # the autopilot's own pre-arm checks pass (None: not said)
     satellites: int = 0
     home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
     link_quality: float = 0.0
@@ -94,6 +101,7 @@ class TelemetryTracker:
     history_dt: float = 0.1
     state: VehicleState = field(default_factory=VehicleState)
     track_len: int = 4096
+    tank: TankEstimate = field(default_factory=TankEstimate)
 
     def __post_init__(self) -> None:
         self._lock = threading.Lock()
@@ -112,6 +120,8 @@ class TelemetryTracker:
         with self._lock:
             s = replace(self.state, last_heard=now, **changes)  # type: ignore[arg-type]
             self.state = s
+            if "armed" in changes:  # outputs (the pump) live only while armed
+                self.tank.set_armed(s.armed, now)
             if "lat" in changes:
                 v = s.velocity_enu
                 self._track.append(
@@ -134,10 +144,49 @@ class TelemetryTracker:
         return self.update(now, link_quality=q, heartbeats=n, **changes)
 
     def snapshot(self) -> VehicleState:
-        """The latest state, with ``enu`` computed here (on the caller's thread)."""
+        """The latest state, with ``enu`` computed here (on the caller's thread) and the tank
+        level: reported, else estimated, else NaN (``tank_source`` says which)."""
         with self._lock:
             s = self.state
+            est = self.tank.level(time.monotonic())
+        if math.isfinite(s.tank_l):
+            s = replace(s, tank_source="reported")
+        elif math.isfinite(est):
+            s = replace(s, tank_l=est, tank_source="estimated")
         return self._with_enu(s)
+
+    # -- the tank estimate (gcs.vehicle.tank), under the lock the receive thread takes too --
+
+    def tank_pump(self, fraction: float, now: float | None = None) -> int:
+        """A pump command is being sent: the estimate integrates it from now; its number."""
+        with self._lock:
+            return self.tank.command(fraction, time.monotonic() if now is None else now)
+
+    def tank_refused(self, seq: int, now: float | None = None) -> None:
+        """Pump command ``seq`` was refused by the autopilot (the pump kept its state)."""
+        with self._lock:
+            self.tank.refused(seq, time.monotonic() if now is None else now)
+
+    def tank_fill(self, litres: float, now: float | None = None) -> None:
+        """The tank holds ``litres`` now (ValueError if not a volume ≥ 0)."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            self.tank.set_armed(self.state.armed, now)
+            self.tank.fill(litres, now)
+
+    def tank_model(
+        self, flow_max_l_min: float, time_scale: float, now: float | None = None
+    ) -> None:
+        """The pump's flow at full command [l/min] and mission seconds per wall second."""
+        with self._lock:
+            self.tank.configure(
+                flow_max_l_min, time_scale, time.monotonic() if now is None else now
+            )
+
+    def tank_fill_given(self) -> float:
+        """The last fill given [l] (NaN: none): what a refill is taken to restore."""
+        with self._lock:
+            return self.tank.fill_l
 
     def history_states(self) -> list[VehicleState]:
         """The bounded history, oldest first, ``enu`` filled in (vectorised)."""

@@ -1,8 +1,8 @@
 """Fixtures for the REST service against :mod:`gcs.sim` vehicles over real MAVLink.
 
-- ``live_gcs(n, absent=0, speedup=SPEEDUP, process=True)``: a started simulated fleet of
-  ``n`` vehicles (fast boot,
-  ``SPEEDUP`` × real time, free UDP ports below the ephemeral range) and a real uvicorn server
+- ``live_gcs(n, absent=0, speedup=SPEEDUP, process=True, report_tank=False)``: a started
+  simulated fleet of ``n`` vehicles (fast boot, no tank level sent unless ``report_tank``, as
+  PX4; ``SPEEDUP`` × real time, free UDP ports below the ephemeral range) and a real uvicorn server
   running ``create_app(Settings(...))`` on 127.0.0.1 in a background thread, its store a SQLite file
   under ``tmp_path``; returned once ``/health`` reports every simulated vehicle connected.
   ``absent`` more vehicles are configured on free ports where nothing runs.
@@ -75,7 +75,7 @@ class RemoteFleet:
         self._lock = threading.Lock()
         args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
                 "--local-base-port", "0", "--speedup", repr(cfg.speedup), "--boot", "fast",
-                "--control-port", "0"]  # fmt: skip
+                "--control-port", "0"] + (["--report-tank"] if cfg.report_tank else [])  # fmt: skip
         self.sim = SimProcess(args)
         self._control: Any = None
         self.endpoints: list[SimpleNamespace] = []
@@ -229,17 +229,23 @@ def live_gcs(tmp_path: Path) -> Iterator[Callable[..., LiveGcs]]:
     made: list[tuple[SimFleet | RemoteFleet, LiveGcs]] = []
 
     def make(
-        count: int, absent: int = 0, speedup: float = SPEEDUP, process: bool = True
+        count: int,
+        absent: int = 0,
+        speedup: float = SPEEDUP,
+        process: bool = True,
+        report_tank: bool = False,
     ) -> LiveGcs:
         """``count`` simulated vehicles, then ``absent`` configured where nothing runs;
         ``speedup``: the simulator's pace (and the service's time scale); ``process``: the
-        simulator in a child process."""
+        simulator in a child process; ``report_tank``: the vehicles send their tank level
+        (by default, as PX4, they do not: the service estimates it from a fill)."""
         cfg = FleetConfig(
             count=count,
             base_port=find_free_base(count),
             local_base_port=None,
             boot=BootTiming.fast(),
             speedup=speedup,
+            report_tank=report_tank,
         )
         fleet = RemoteFleet(cfg).start() if process else SimFleet(cfg).start()
         base = find_free_base(absent) if absent else 0

@@ -35,7 +35,8 @@ if TYPE_CHECKING:  # the fixture's type (test modules do not import conftest at 
 FARM = {"X-API-Key": "farm-key"}
 
 TREE = {"kind": "tree", "center": [22.0, 14.0], "radius": 1.5}
-ENDED = ("completed", "aborted", "failed")
+ENDED = ("completed", "incomplete", "aborted", "failed")
+FILL_L = 10.0
 
 
 def make_mission(gcs: LiveGcs, drones: int) -> dict[str, Any]:
@@ -61,8 +62,12 @@ def make_mission(gcs: LiveGcs, drones: int) -> dict[str, Any]:
     )
     assert len(plan["drones"]) == drones
     vehicles = [v["id"] for v in gcs.get("/vehicles")][:drones]
-    mission = gcs.post("/missions", {"plan_id": plan["id"], "vehicle_ids": vehicles}, headers=FARM)
+    # gcs.sim, like PX4, reports no tank level: the service estimates it from this fill (the
+    # simulated tanks start full) and the pump it commands
+    body = {"plan_id": plan["id"], "vehicle_ids": vehicles, "tank_fill_l": FILL_L}
+    mission = gcs.post("/missions", body, headers=FARM)
     assert mission["state"] == "created" and mission["vehicle_ids"] == vehicles
+    assert mission["config"]["tank_fill_l"] == FILL_L and mission["sorties"] is None
     return mission
 
 
@@ -165,6 +170,19 @@ def test_whole_flow_over_rest(live_gcs) -> None:
     assert rep["operation_time_s"] > 0
     assert set(rep["paper"]) >= {"missed_pct", "over_sprayed_pct", "max_deviation_m"}
     assert rep["phases"] == ["landed"] * 3
+
+    # No tank telemetry, as on PX4: the level is the service's estimate from the fill and the
+    # pump it commanded (the plan's liquid, flown), and the simulator's own tanks lost about
+    # as much (less where an overloaded host kept the simulator under its speed-up)
+    assert [s["sorties"] for s in done["sorties"]] == [1, 1, 1], done["sorties"]
+    assert done["left"] is None and rep["left"] is None
+    fleet = gcs.fleet.snapshot()
+    for v, snap, planned in zip(vehicles(gcs), fleet, done["sorties"], strict=True):
+        assert v["tank_source"] == "estimated", v
+        used, sim_used = FILL_L - v["tank_l"], FILL_L - snap["tank_l"]
+        why = (v, snap, planned, gcs.sim_pace())
+        assert used == pytest.approx(planned["liquid_l"], rel=0.1), why
+        assert sim_used > 0.3 and sim_used == pytest.approx(used, rel=0.4), why
 
     events = all_events(gcs, mid)
     ids = [e["id"] for e in events]
@@ -345,6 +363,10 @@ def test_restart_mid_mission_then_resume(live_gcs) -> None:
     rep = gcs.get(f"/missions/{mid}/report")
     assert rep["final"] and rep["state"] == "completed" and rep["operation_time_s"] > 0
     assert rep["sprayed_m2"] > 0.8 * rep["sprayable_m2"], (rep, gcs.sim_pace())
+    # the new process knew no tank: each estimate was given back from the recorded progress
+    restored = [t for t in texts if "tank estimate restored" in t]
+    assert len(restored) == 2, texts
+    assert all(b["tank_source"] == "estimated" and b["tank_l"] < FILL_L for b in bps.values())
 
 
 # -- 5. a vehicle that is not there --------------------------------------------------------------

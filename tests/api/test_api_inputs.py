@@ -62,6 +62,9 @@ CREATE: frozenset[tuple[str, str]] = frozenset(
         ("POST", f"{API}/fields/{{field_id}}/obstacles"),
         ("POST", f"{API}/plans"),
         ("POST", f"{API}/missions"),
+        # the farm system may end a mission waiting for refills and give a vehicle's fill
+        ("POST", f"{API}/missions/{{mission_id}}/finish"),
+        ("POST", f"{API}/vehicles/{{vehicle_id}}/tank"),
     }
 )
 
@@ -556,9 +559,13 @@ def test_unknown_ids_are_404_naming_the_id(api: TestClient) -> None:
         r = api.post(f"{API}/missions", json={"plan_id": "ghost-plan", "vehicle_ids": ["d"]},
                      headers=OP)  # fmt: skip
         refused(r, 404, "'ghost-plan'", location="plan_id")
-        for verb in ("start", "pause", "resume", "abort", "vehicles/0/rtl", "vehicles/0/resume"):
+        verbs = ("start", "pause", "resume", "abort", "finish", "vehicles/0/rtl",
+                 "vehicles/0/resume")  # fmt: skip
+        for verb in verbs:
             r = api.post(f"{API}/missions/ghost-mission/{verb}", headers=OP)
             refused(r, 404, "'ghost-mission'")
+        r = api.post(f"{API}/vehicles/ghost-drone/tank", json={"fill_l": 5}, headers=OP)
+        refused(r, 404, "'ghost-drone'", location="vehicle_id")
 
 
 @pytest.mark.parametrize(
@@ -642,6 +649,63 @@ def test_mission_vehicle_ids(fleet_api: TestClient) -> None:
         refused(r, 422, location="control")
 
 
+def test_mission_tank_fill_is_checked_against_the_plan(fleet_api: TestClient) -> None:
+    """``tank_fill_l``: one value, a list in vehicle order, or an object by vehicle id; each
+    ≥ 0 and at most the plan's tank; the element at fault named; an object stored as a list."""
+    c = fleet_api
+    pid = new_plan(c, new_field(c)["id"], drones=2, tank_capacity_l=8.0)["id"]
+    ids = ["drone1", "drone2"]
+
+    def post(fill: Any) -> Any:
+        body = {"plan_id": pid, "vehicle_ids": ids, "tank_fill_l": fill}
+        return c.post(f"{API}/missions", json=body, headers=OP)
+
+    with nothing_written(c):
+        cases = [
+            (-1, "tank_fill_l", ["-1", "≥ 0 L"]),
+            (9, "tank_fill_l", ["9 L", "tank_capacity_l 8 L"]),
+            ([5, -0.5], "tank_fill_l.1", ["-0.5"]),
+            ([5], "tank_fill_l", ["1 fills for 2 vehicle ids"]),
+            ({"drone1": 5, "ghost": 2}, "tank_fill_l.ghost", ["'ghost'", "vehicle_ids"]),
+            ({"drone2": 8.5}, "tank_fill_l.drone2", ["8.5 L", "8 L"]),
+            ("lots", "tank_fill_l", ["a number of litres"]),
+            ([5, "x"], "tank_fill_l", ["a number of litres"]),
+            (True, "tank_fill_l", ["a number of litres"]),
+        ]
+        for fill, location, names in cases:
+            refused(post(fill), 422, *names, location=location)
+        raw = b'{"plan_id": "%s", "vehicle_ids": ["drone1", "drone2"], "tank_fill_l": NaN}'
+        r = c.post(f"{API}/missions", content=raw % pid.encode(), headers={**OP, **JSON_CT})
+        refused(r, 422, "nan", location="tank_fill_l")
+    m = post({"drone2": 7.5}).json()
+    assert m["config"]["tank_fill_l"] == [None, 7.5] and m["sorties"] is None and m["left"] is None
+    assert post(8).json()["config"]["tank_fill_l"] == 8.0
+    assert post([None, 0.5]).json()["config"]["tank_fill_l"] == [None, 0.5]
+
+
+def test_vehicle_tank_fill_refusals(fleet_api: TestClient) -> None:
+    """``POST /vehicles/{id}/tank``: the body checked (fill_l ≥ 0, finite, nothing else), an
+    unknown vehicle 404, one not connected 409 (its estimate lives on its link)."""
+    c = fleet_api
+    with nothing_written(c):
+        for body, location in (
+            ({"fill_l": -1}, "fill_l"),
+            ({"fill_l": "x"}, "fill_l"),
+            ({}, "fill_l"),
+            ({"fill_l": 101}, "fill_l"),
+            ({"fill_l": 1, "litres": 2}, "litres"),
+        ):
+            refused(c.post(f"{API}/vehicles/drone1/tank", json=body, headers=OP), 422,
+                    location=location)  # fmt: skip
+        r = c.post(f"{API}/vehicles/drone1/tank", content=b'{"fill_l": Infinity}',
+                   headers={**OP, **JSON_CT})  # fmt: skip
+        refused(r, 422, location="fill_l")
+        r = c.post(f"{API}/vehicles/drone1/tank", json={"fill_l": 5}, headers=FARM)
+        refused(r, 409, "drone1", "not connected")
+    v = c.get(f"{API}/vehicles", headers=OP).json()[0]
+    assert v["tank_l"] is None and v["tank_source"] == "unknown"
+
+
 def test_start_with_vehicle_not_connected_is_409(fleet_api: TestClient) -> None:
     c = fleet_api
     pid = new_plan(c, new_field(c)["id"], drones=1)["id"]
@@ -654,7 +718,7 @@ def test_start_with_vehicle_not_connected_is_409(fleet_api: TestClient) -> None:
             refused(r, 409, "drone2", "not connected")
         m = c.get(f"{API}/missions/{mid}", headers=OP).json()
         assert (m["state"], m["flying"], m["started_utc"]) == ("created", False, None)
-        for verb in ("pause", "resume", "abort", "vehicles/0/rtl", "vehicles/0/resume"):
+        for verb in ("pause", "resume", "abort", "finish", "vehicles/0/rtl", "vehicles/0/resume"):
             refused(c.post(f"{API}/missions/{mid}/{verb}", headers=OP), 409, "not flying")
     assert c.get(f"{API}/missions/{mid}/events", headers=OP).json()["items"] == []
 
@@ -667,6 +731,37 @@ def test_start_twice_is_409(api: TestClient) -> None:
     with nothing_written(api):
         refused(api.post(f"{API}/missions/{mid}/start", headers=OP), 409, mid, "completed")
     assert api.get(f"{API}/missions/{mid}", headers=OP).json()["state"] == "completed"
+
+
+def test_finish_of_an_interrupted_mission_ends_it_incomplete_with_the_share_left(
+    api: TestClient,
+) -> None:
+    """A mission a restart interrupted, ended rather than resumed: ``incomplete`` where its
+    recorded progress has a share left (the report says what), ``completed`` where none."""
+    st = api.app.state.store
+    pid = new_plan(api, new_field(api)["id"], drones=2)["id"]
+    progress = [
+        {"vehicle": 0, "mission_time": 30.0, "remaining": False, "reason": "progress"},
+        {"vehicle": 1, "mission_time": 12.5, "remaining": True, "reason": "sortie done: 1 of 2"},
+    ]
+    mid = st.create_mission(pid, ["drone1", "drone2"]).id
+    st.set_breakpoints(mid, progress)
+    st.set_mission_state(mid, "interrupted")
+    m = api.post(f"{API}/missions/{mid}/finish", headers=FARM)
+    assert m.status_code == 202, m.text
+    m = m.json()
+    assert m["state"] == "incomplete" and m["ended_utc"] and not m["flying"]
+    (left,) = m["left"]["open_breakpoints"]
+    assert (left["vehicle_id"], left["mission_time"], left["given_up"]) == ("drone2", 12.5, True)
+    rep = api.get(f"{API}/missions/{mid}/report", headers=OP).json()
+    assert rep["state"] == "incomplete" and rep["left"] == m["left"]
+    with nothing_written(api):  # ended: nothing more to finish
+        refused(api.post(f"{API}/missions/{mid}/finish", headers=OP), 409, "not flying")
+    done = st.create_mission(pid, ["drone1", "drone2"]).id
+    st.set_breakpoints(done, [{**b, "remaining": False} for b in progress])
+    st.set_mission_state(done, "interrupted")
+    m = api.post(f"{API}/missions/{done}/finish", headers=OP).json()
+    assert m["state"] == "completed" and m["left"] is None
 
 
 def test_start_with_vehicle_not_configured_is_409(api: TestClient) -> None:

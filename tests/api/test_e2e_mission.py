@@ -61,13 +61,15 @@ def test_small_field_flown_over_rest_end_to_end(live_gcs) -> None:
     }
     plan = gcs.post("/plans", {"field_id": field["id"], "params": params})
     ids = [v["id"] for v in gcs.get("/vehicles")]
-    mission = gcs.post("/missions", {"plan_id": plan["id"], "vehicle_ids": ids})
+    # the simulated tanks start full and, as PX4's, report no level: the service estimates it
+    body = {"plan_id": plan["id"], "vehicle_ids": ids, "tank_fill_l": 10.0}
+    mission = gcs.post("/missions", body)
     with TrackRecorder(gcs.fleet, frame) as rec:
         gcs.post(f"/missions/{mission['id']}/start", status=202)
         final = gcs.poll(
             lambda: (
                 (m := gcs.get(f"/missions/{mission['id']}"))["state"]
-                in ("completed", "aborted", "failed")
+                in ("completed", "incomplete", "aborted", "failed")
                 and m
             ),
             180,

@@ -8,6 +8,9 @@ reported cross-track noise (3 cm σ) left slivers along every boundary between t
 0.7–0.9 % of this field, that no re-fly leg can close. Nine local runs (2 vehicles, 3×):
 missed 0.0–0.063 % after the re-fly (one to two rounds), over-sprayed 2.1–4.4 % (the overlap
 is 1.5 % of it).
+
+The simulated vehicles report their tank level here (``report_tank``): the dry tank is the
+simulator's own, emptied behind the service's back, which only a reported level can show.
 """
 
 from __future__ import annotations
@@ -59,7 +62,9 @@ def _fly_with_a_dry_tank(gcs) -> tuple[str, list[str]]:
 def _finished(gcs, mid: str) -> dict:
     return gcs.poll(
         lambda: (
-            (m := gcs.get(f"/missions/{mid}"))["state"] in ("completed", "aborted", "failed") and m
+            (m := gcs.get(f"/missions/{mid}"))["state"]
+            in ("completed", "incomplete", "aborted", "failed")
+            and m
         ),
         240,
         "mission finished",
@@ -73,7 +78,7 @@ def _events(gcs, mid: str) -> list[str]:
 
 
 def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> None:
-    gcs = live_gcs(2)
+    gcs = live_gcs(2, report_tank=True)
     mid, ids = _fly_with_a_dry_tank(gcs)
     final = _finished(gcs, mid)
     assert final["state"] == "completed", final
@@ -101,8 +106,8 @@ def test_a_dry_tank_gap_is_re_flown_by_the_vehicle_with_spray_left(live_gcs) -> 
     assert 0 < report["deviation"]["max_m"] < 1.5
 
 
-def test_the_operator_stops_a_re_fly_and_the_mission_still_completes(live_gcs) -> None:
-    gcs = live_gcs(2)
+def test_the_operator_stops_a_re_fly_and_the_mission_ends_incomplete(live_gcs) -> None:
+    gcs = live_gcs(2, report_tank=True)
     mid, _ = _fly_with_a_dry_tank(gcs)
     gcs.poll(
         lambda: (
@@ -115,7 +120,11 @@ def test_the_operator_stops_a_re_fly_and_the_mission_still_completes(live_gcs) -
     )
     gcs.post(f"/missions/{mid}/abort", status=202)
     final = _finished(gcs, mid)
-    assert final["state"] == "completed", final  # the main passes were flown
+    # the main passes were flown, but vehicle 0's dry share is still unsprayed: incomplete
+    assert final["state"] == "incomplete", final
+    (left,) = final["left"]["open_breakpoints"]
+    assert left["vehicle"] == 0 and left["reason"].startswith("tank empty"), final["left"]
+    assert final["left"]["missed_pct"] > 0.1
     assert final["vehicles"][0]["phase"] == "landed"
     assert final["vehicles"][1]["phase"] in ("landed", "aborted"), final
     assert all(not s["armed"] for s in gcs.fleet.snapshot())

@@ -5,7 +5,10 @@ a mixed fleet from settings, tlog read back); SMC mode; the fallback mission flo
 refused preflight naming vehicle and check; an empty tank's breakpoint resumed after refill; a
 dropped link marked lost within 3 s while the others finish; pause/resume and abort. The
 simulator runs at SPEEDUP × real time and the runtime's mission clock with it
-(``time_scale``)."""
+(``time_scale``). Like PX4 the simulated vehicles report no tank level: the runtime estimates it
+from the mission's fill (``FILL_L``, the simulated tank full) and the pump it commands; the
+tests of a tank that runs dry turn the simulator's report on (``report_tank``), since only a
+reported level can show a tank emptied behind the service's back."""
 
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ from gcs.vehicle.mavsdk_link import MavsdkHub, MavsdkLink
 from gcs.vehicle.tlog import TlogWriter
 
 SPEEDUP = 3.0
+FILL_L = 10.0  # the simulated tank (VehicleParams.tank_capacity_l), full at the start
 
 
 TREE = CircleObstacle(center=(22.0, 14.0), radius=1.5)
@@ -100,6 +104,7 @@ def own_missed_pct(rec: TrackRecorder, plan: Plan, i: int, inset: float = 0.5) -
 
 
 def config(**kw: Any) -> MissionConfig:
+    kw.setdefault("tank_fill_l", FILL_L)
     return MissionConfig(time_scale=SPEEDUP, takeoff_stagger_s=0.5, transit_speed=4.0, **kw)
 
 
@@ -191,7 +196,7 @@ def test_mission_end_to_end_pump_and_tlog(sim_fleet, tmp_path: Path, backend: st
 
 
 def test_link_drop_marks_lost_within_3s_others_finish(sim_fleet) -> None:
-    fleet = sim_fleet(3, speedup=SPEEDUP)
+    fleet = sim_fleet(3, speedup=SPEEDUP, report_tank=True)  # the dry tank must be seen
     plan = small_plan(fleet, 3)
     out: dict[str, Any] = {}
 
@@ -205,13 +210,21 @@ def test_link_drop_marks_lost_within_3s_others_finish(sim_fleet) -> None:
         fleet.refill(2, tank_l=0.0)  # and vehicle 2's tank runs dry: breakpoint, home
         await wait_for(lambda: rt.runs[1].lost, 5, "vehicle 1 lost")
         out["lost_after"] = loop.time() - t_drop
-        out["summary"] = await asyncio.wait_for(task, 80)
+        # the others finish; the dry vehicle lands and the mission waits for its refill
+        await wait_for(lambda: rt.runs[0].phase == rt.runs[2].phase == Phase.LANDED, 80, "down")
+        await wait_for(lambda: not links[2].state().armed, 20, "vehicle 2 disarmed")
+        await asyncio.sleep(1.0)
+        out["waited"] = not task.done()
+        rt.finish()  # the operator gives the refill up
+        out["summary"] = await asyncio.wait_for(task, 60)
         # its offboard-loss failsafe brought it home (it is not commanded by the runtime)
         await wait_for(lambda: not fleet.snapshot(1)[0]["armed"], 60, "vehicle 1 landed")
 
     asyncio.run(with_links(fleet, body))
     s = out["summary"]
     assert out["lost_after"] <= 3.6
+    assert out["waited"], "a dry tank's vehicle home: the mission waits for its refill"
+    assert [b["vehicle"] for b in s["left"]] == [1, 2]  # the lost share and the dry one
     assert s["phases"][0] == s["phases"][2] == "landed"
     assert s["phases"][1] == "failed" and s["lost"][1]
     assert any(b["vehicle"] == 1 and b["reason"] == "lost" for b in s["breakpoints"])
@@ -266,8 +279,9 @@ def test_smc_mode_flies_the_plan(sim_fleet) -> None:
     plan = small_plan(fleet, 2)
     result: dict[str, Any] = {}
     cfg = MissionConfig(
-        time_scale=speedup, takeoff_stagger_s=0.5, transit_speed=4.0, control="smc", rate_hz=50
-    )
+        time_scale=speedup, takeoff_stagger_s=0.5, transit_speed=4.0, control="smc", rate_hz=50,
+        tank_fill_l=FILL_L,  # the SMC's mass follows the estimated tank
+    )  # fmt: skip
 
     async def body(links: list[VehicleLink]) -> None:
         rt = MissionRuntime(plan, links, cfg)
@@ -316,7 +330,7 @@ def test_preflight_refusal_names_vehicle_and_check(sim_fleet) -> None:
 
 
 def test_empty_tank_breakpoint_resumed_after_refill(sim_fleet) -> None:
-    fleet = sim_fleet(2, speedup=SPEEDUP)
+    fleet = sim_fleet(2, speedup=SPEEDUP, report_tank=True)  # emptied behind the service's back
     plan = small_plan(fleet, 2)
     out: dict[str, Any] = {}
 

@@ -141,6 +141,12 @@ def test_operator_flies_and_aborts_a_mission(
     expect(page.locator("#btn-start")).to_be_enabled()
     page.click("#btn-start")
     expect(page.locator("#mission-state")).to_have_text("running", timeout=20_000)
+    # gcs.sim, as PX4, reports no tank: the card shows the service's estimate as estimated,
+    # from the plan's 10 L tank taken as full
+    tank = page.locator(".vcard .vc-tank .vc-v")
+    expect(tank).to_have_count(5)
+    expect(tank.first).to_have_attribute("data-source", "estimated")
+    expect(tank.first).to_contain_text(re.compile(r"^≈\d+\.\d ?L est\.$"))
 
     # the five markers move (their positions change)
     moved = wait_for(

@@ -16,7 +16,7 @@ import { colourOf, FieldMap } from "./map.js";
 import { SocketState, TelemetrySocket } from "./socket.js";
 
 const IN_FLIGHT = new Set(["preflight", "running", "paused"]);
-const ENDED = new Set(["completed", "aborted", "failed", "interrupted"]);
+const ENDED = new Set(["completed", "incomplete", "aborted", "failed", "interrupted"]);
 // RTL stays available while returning: a vehicle its autopilot took over may only be holding
 const NO_RTL_PHASES = new Set(["landed", "aborted", "failed", "planned"]);
 
@@ -557,6 +557,10 @@ $("#plan-form").addEventListener(
       speed: Number($("#plan-speed").value),
       spray_height: Number($("#plan-height").value),
     };
+    // the vehicles' tank: sorties are planned within it, and a vehicle that reports no tank
+    // level (PX4) is taken to start full of it unless a fill is given
+    const tank = $("#plan-tank").value.trim();
+    if (tank !== "") params.tank_capacity_l = Number(tank);
     $("#btn-plan").disabled = true;
     $("#plan-info").textContent = "Planning…";
     try {

@@ -7,11 +7,25 @@ import { el, num } from "./format.js";
 /** Heard longer ago than this (or the service says not connected): the link is lost. */
 export const LINK_LOST_S = 3.0;
 
-/** A number and its unit (set smaller, so that the cards stay narrow). */
-function value(node, v, digits, unit) {
-  const text = num(v, digits);
-  if (node.firstChild?.nodeValue === text) return;
-  node.replaceChildren(text, ...(text === "—" ? [] : [el("small", {}, unit)]));
+/** A number and its unit (set smaller, so that the cards stay narrow); `prefix` before it. */
+function value(node, v, digits, unit, prefix = "") {
+  const n = num(v, digits);
+  const text = n === "—" ? n : prefix + n;
+  if (node.firstChild?.nodeValue === text && node.lastChild?.textContent === unit) return;
+  node.replaceChildren(text, ...(n === "—" ? [] : [el("small", {}, unit)]));
+}
+
+/** The tank: a level the vehicle reports, or the service's estimate ("≈7.2 L est."), which a
+ * vehicle without tank telemetry (PX4) has from the pump commanded since its last fill. */
+function tank(node, s) {
+  const est = s.tank_source === "estimated";
+  value(node, s.tank_l, 1, est ? "L est." : "L", est ? "≈" : "");
+  node.dataset.source = s.tank_source || "unknown";
+  node.title = est
+    ? "estimated from the pump commanded since the last fill (the vehicle reports no tank level)"
+    : s.tank_source === "reported"
+      ? "reported by the vehicle"
+      : "unknown: the vehicle reports none and no fill was given";
 }
 
 export class VehicleCards {
@@ -77,7 +91,7 @@ export class VehicleCards {
       value(f.speed, s.speed, 1, "m/s");
       value(f.battery, s.battery_pct, 0, "%");
       f.battery.classList.toggle("warn", Number.isFinite(s.battery_pct) && s.battery_pct < 25);
-      value(f.tank, s.tank_l, 1, "L");
+      tank(f.tank, s);
       const phase = ctx.phaseOf(id);
       f.phase.textContent = phase || (s.in_air ? "airborne" : "idle");
       root.dataset.phase = phase || "";

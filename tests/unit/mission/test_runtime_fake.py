@@ -109,7 +109,7 @@ class FakeLink(VehicleLink):
     def send_attitude(self, q_ned_frd: Sequence[float], thrust: float) -> None:
         self.attitudes.append((tuple(q_ned_frd), thrust))
 
-    async def set_pump(self, fraction: float) -> bool:
+    async def _send_pump(self, fraction: float) -> bool:
         self.calls.append(f"pump {fraction:g}")
         self.pump_levels.append((self.tracker.snapshot().velocity_enu, fraction))
         if not self.pump_stuck:

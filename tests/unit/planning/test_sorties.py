@@ -13,7 +13,7 @@ from shapely.geometry import box
 from gcs.planning.field import Field
 from gcs.planning.plan import PlanParams
 from gcs.planning.planner import PlanningError, plan_field
-from gcs.planning.sorties import flow_along, plan_sorties
+from gcs.planning.sorties import flow_along, litres_along, plan_sorties
 
 FIELD = Field(boundary=box(0, 0, 80, 45), origin=(8.5, 47.4))
 
@@ -62,3 +62,22 @@ def test_a_tank_too_small_to_fly_is_a_planning_error() -> None:
         plan_field(FIELD, PlanParams(drones=1, battery_capacity_wh=5.0))
     with pytest.raises(PlanningError, match="reserves leave nothing"):
         plan_field(FIELD, PlanParams(drones=1, tank_capacity_l=0.1, tank_reserve_l=0.2))
+
+
+def test_a_first_sortie_from_the_tank_aboard_and_the_rest_from_a_refill() -> None:
+    """``aboard_l`` (what a vehicle has when the mission starts) bounds the first sortie,
+    ``refill_l`` every later one; without a plan tank they still split the share."""
+    params = PlanParams(drones=2, tank_reserve_l=0.2)  # no tank_capacity_l in the plan
+    tr = plan_field(FIELD, params).drones[0].trajectory()
+    speed, xy = np.linalg.norm(tr.velocity, axis=1), tr.position[:, :2]
+    litres = np.cumsum(litres_along(tr.t, speed, tr.spray, params))
+    assert plan_sorties(tr.t, xy, speed, tr.spray, params).breaks == []  # no limit at all
+    s = plan_sorties(tr.t, xy, speed, tr.spray, params, aboard_l=0.7, refill_l=1.5)
+    assert len(s.liquid_l) == len(s.breaks) + 1 >= 3
+    assert s.liquid_l[0] <= 0.5 + 1e-9 and s.liquid_l[0] > 0.5 - 0.05  # aboard − reserve
+    assert all(v <= 1.3 + 1e-9 for v in s.liquid_l[1:])  # refill − reserve
+    assert sum(s.liquid_l) == pytest.approx(litres[-1], abs=1e-9)  # the whole share
+    assert np.interp(s.breaks[0], tr.t, litres) == pytest.approx(s.liquid_l[0], abs=1e-9)
+    # one given alone stands for both
+    alone = plan_sorties(tr.t, xy, speed, tr.spray, params, aboard_l=1.5)
+    assert alone.breaks == plan_sorties(tr.t, xy, speed, tr.spray, params, refill_l=1.5).breaks

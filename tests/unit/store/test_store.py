@@ -291,6 +291,12 @@ def test_mission_round_trip(store: Store) -> None:
     assert store.list_missions(state=["running", "paused"]) == []
     with pytest.raises(InvalidValueError, match="state"):
         store.set_mission_state(m.id, "flying")
+    # a mission that ended with part of its field unflown: ended, stamped like completed
+    dry = store.create_mission(m.plan_id, ["a"], {})
+    store.set_mission_state(dry.id, "running")
+    ended = store.set_mission_state(dry.id, "incomplete")
+    assert ended.state == "incomplete" and ended.ended_utc is not None
+    assert [x.id for x in store.list_missions(state="incomplete")] == [dry.id]
     with pytest.raises(InvalidValueError, match="duplicates"):
         store.create_mission(m.plan_id, ["a", "a"], {})
 
