@@ -94,6 +94,11 @@ class Settings(BaseSettings):
     rate_hz: float = Field(20.0, ge=5, le=50)
     ws_rate_hz: float = Field(5.0, gt=0, le=10)
     tile_url: str | None = None
+    # how far each control mode's flight strays from the plan on these vehicles [m], measured
+    # (bench/px4_vs_sim.py: PX4 SITL, max cross-track); a mission whose plan passes nearer an
+    # obstacle than that plus the drone's half-span is refused. Empty: not checked.
+    tracking_allowance_m: dict[Literal["trajectory", "smc"], float] = Field(default_factory=dict)
+    drone_half_span_m: float = Field(0.75, ge=0, le=10)  # rotor tip from the centre [m]
 
     @field_validator("vehicles", mode="before")
     @classmethod

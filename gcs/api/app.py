@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import re
 import time
 from collections.abc import AsyncIterator
@@ -46,6 +47,7 @@ from gcs.api.schemas import (
     PlanCreate,
     PlanOut,
     Problem,
+    TankFill,
     jsonable,
 )
 from gcs.config import Settings
@@ -215,6 +217,38 @@ def _plan_out(pid: str, field_id: str, created: str, plan: Plan) -> PlanOut:
     )
 
 
+def _tank_fills(body: MissionCreate, capacity: float | None) -> float | list[float | None] | None:
+    """The mission's ``tank_fill_l`` checked against the plan and normalised (an object by
+    vehicle id becomes a list in ``vehicle_ids`` order); HTTPException 422 naming the element."""
+    fills = body.tank_fill_l
+    ids = body.vehicle_ids
+
+    def bad(where: str, why: str) -> HTTPException:
+        return HTTPException(422, {"detail": f"{where}: {why}", "location": where})
+
+    def check(where: str, v: float) -> float:
+        if not math.isfinite(v) or v < 0:
+            raise bad(where, f"{v!r} is not a volume ≥ 0 L")
+        if capacity is not None and v > capacity + 1e-9:
+            raise bad(where, f"{v:g} L is more than the plan's tank_capacity_l {capacity:g} L")
+        if v > 100.0:
+            raise bad(where, f"{v:g} L is more than 100 L (the planner's largest tank)")
+        return float(v)
+
+    if fills is None:
+        return None
+    if isinstance(fills, int | float):
+        return check("tank_fill_l", fills)
+    if isinstance(fills, dict):
+        for vid in fills:
+            if vid not in ids:
+                raise bad(f"tank_fill_l.{vid}", f"{vid!r} is not one of vehicle_ids {ids}")
+        return [None if v not in fills else check(f"tank_fill_l.{v}", fills[v]) for v in ids]
+    if len(fills) != len(ids):
+        raise bad("tank_fill_l", f"{len(fills)} fills for {len(ids)} vehicle ids")
+    return [None if v is None else check(f"tank_fill_l.{k}", v) for k, v in enumerate(fills)]
+
+
 def _mission_out(rec: MissionRecord, service: MissionService) -> MissionOut:
     am = service.active.get(rec.id)
     vehicles = [
@@ -238,7 +272,23 @@ def _mission_out(rec: MissionRecord, service: MissionService) -> MissionOut:
         breakpoints=list(rec.breakpoints),
         flying=am is not None,
         tlog_path=rec.tlog_path,
+        **_tank_views(rec, service, am),
     )
+
+
+def _tank_views(rec: MissionRecord, service: MissionService, am: Any) -> dict[str, Any]:
+    """A mission's ``sorties`` and ``left``: live from the service while it flies, else the
+    report's (an ended mission) or the recorded progress's (sorties of an interrupted one)."""
+    if am is not None:
+        return {"sorties": service.sorties_of(am), "left": service.area_left(am)}
+    report = rec.report or {}
+    sorties = report.get("sorties")
+    if sorties is None:
+        recorded = [
+            b["sorties"] for b in rec.breakpoints if isinstance(b, dict) and b.get("sorties")
+        ]
+        sorties = recorded or None
+    return {"sorties": jsonable(sorties), "left": jsonable(report.get("left"))}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -531,7 +581,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise HTTPException(422, {
                     "detail": f"vehicle {vid!r} is not configured (known: {sorted(known)})",
                     "location": f"vehicle_ids.{k}"})  # fmt: skip
+        try:  # said at creation, not first at the start: the farm system can re-plan
+            service(request).check_clearance(Plan.model_validate(prec.body), body.control)
+        except ServiceError as e:
+            raise HTTPException(e.status, {"detail": e.message, "location": "plan_id"}) from None
+        capacity = prec.body["params"].get("tank_capacity_l")
         config = body.model_dump(exclude={"plan_id", "vehicle_ids"})
+        config["tank_fill_l"] = _tank_fills(body, capacity)
         rec = store(request).create_mission(body.plan_id, body.vehicle_ids, config)
         return _mission_out(rec, service(request))
 
@@ -600,6 +656,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """Every vehicle returns home (RTL), pump off."""
         await asyncio.to_thread(_mission, request, mission_id)
         await service(request).command(mission_id, "abort")
+        return await asyncio.to_thread(get_mission, request, mission_id)
+
+    @r.post("/missions/{mission_id}/finish", status_code=202,
+            dependencies=[require("finish")], tags=["missions"])  # fmt: skip
+    async def finish_mission(request: Request, mission_id: str) -> MissionOut:
+        """Stop waiting for refills: the open breakpoints (vehicles home on a planned sortie
+        or a dry tank) are given up, the vehicles still out fly on home, and the mission ends
+        once all are down, ``incomplete`` with the area left where part is unflown."""
+        rec = await asyncio.to_thread(_mission, request, mission_id)
+        if rec.state == "interrupted" and mission_id not in service(request).active:
+            await service(request).finish_interrupted(mission_id)
+        else:
+            await service(request).command(mission_id, "finish")
         return await asyncio.to_thread(get_mission, request, mission_id)
 
     @r.post("/missions/{mission_id}/vehicles/{index}/rtl", status_code=202,
@@ -718,6 +787,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         svc = service(request)
         busy = svc.busy_vehicles()
         return [{**v, "mission": busy.get(v["id"])} for v in svc.pool.states()]
+
+    @r.post("/vehicles/{vehicle_id}/tank", dependencies=[require("create")], tags=["vehicles"])
+    async def fill_tank(request: Request, vehicle_id: str, body: TankFill) -> dict[str, Any]:
+        """The vehicle's tank holds ``fill_l`` litres now (filled or refilled on the ground):
+        its estimate starts from here (a level the vehicle reports still wins)."""
+        svc = service(request)
+        if vehicle_id not in svc.pool.specs:
+            raise HTTPException(404, {"detail": f"vehicle {vehicle_id!r} is not configured "
+                                      f"(known: {sorted(svc.pool.specs)})",
+                                      "location": "vehicle_id"})  # fmt: skip
+        try:
+            v = await svc.set_tank(vehicle_id, body.fill_l)
+        except ServiceError as e:
+            if e.status == 422:
+                raise HTTPException(422, {"detail": e.message, "location": "fill_l"}) from None
+            raise
+        return {**v, "mission": svc.busy_vehicles().get(vehicle_id)}
 
     @r.get("/config", dependencies=[require("read")], tags=["system"])
     def client_config() -> dict[str, Any]:

@@ -96,6 +96,24 @@ then waits for that vehicle's refill and resume as with ``hold_for_refill``. Wit
 operator resumes it or calls :meth:`finish`); without it, the open breakpoints are in the
 summary and a new runtime built with ``start_at`` flies just the rest (e.g. after a service
 restart).
+
+Tank. A vehicle that reports no tank level (PX4) has one estimated on its link from the pump
+commands sent (:mod:`gcs.vehicle.tank`); ``state().tank_l`` is the reported level where there
+is one, else the estimate, so preflight, the dry-tank breakpoint and the SMC's mass use it
+alike. A runtime that flies the plan from its start fills each estimate with the mission's
+``tank_fill_l`` (one value, or one per drone) at its preflight; an estimate still unknown is
+taken as the plan's ``tank_capacity_l``. Once the checks pass, :meth:`tank_sorties` compares
+each drone's planned liquid (the pump's planned flow over its spray segments,
+:func:`gcs.planning.sorties.litres_along`) with the tank aboard less ``tank_reserve_l``: a
+share the tank cannot spray to its next planned break is split into sorties from the start
+(:func:`gcs.planning.sorties.plan_sorties`, the first from the tank aboard, the rest from a
+refill: the plan's capacity, else the fill given), and the mission says so before it flies
+(an event, and :attr:`tank_plan`: per drone the sorties and where they break). A vehicle
+home on a planned break or a dry tank ("tank empty") makes the mission wait for its refill
+and :meth:`resume_from_breakpoint` (whose preflight re-plans its sorties from the tank it
+then has); only a mission with a gap re-fly and no ``hold_for_refill`` leaves a dry tank's
+share to the re-fly. :meth:`finish` gives the waiting up: the mission ends once all are
+down, its unflown breakpoints in the summary's ``left``.
 """
 
 from __future__ import annotations
@@ -122,7 +140,7 @@ from gcs.mission.deconflict import Conflict, closest_approach
 from gcs.mission.fallback import mission_items
 from gcs.mission.preflight import PreflightError, PreflightFailure, check_vehicle
 from gcs.mission.state import TERMINAL, Breakpoint, Phase, Transition, VehicleRun
-from gcs.planning import dose, drift
+from gcs.planning import dose, drift, sorties
 from gcs.planning.plan import Plan
 from gcs.vehicle.autopilot import FailsafeChoice, Mode
 from gcs.vehicle.link import LinkError, PositionSetpoint, VehicleLink
@@ -133,6 +151,9 @@ ControlMode = Literal["trajectory", "smc"]
 SORTIE_DONE = "sortie done:"  # breakpoint reason of a planned break (gcs.planning.sorties)
 PUMP_STEP = 0.03  # a flow change of this fraction of full flow is sent (dose control)
 PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehicle
+TANK_REPORT_WAIT_S = 3.0  # wall s the preflight waits for a level before asking for a fill
+WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
+GUARD_BRAKE_M_S2 = 2.5  # what the proximity guard counts on Hold to brake at (PX4: 3 m/s²)
 
 
 @dataclass(frozen=True)
@@ -148,14 +169,21 @@ class MissionConfig:
     min_battery_pct: float = 30.0
     min_tank_l: float = 0.5
     require_tank: bool = True
+    # litres in each tank at the mission's start (one for all, or one per drone; None: what
+    # the vehicle reports or its estimate holds, else the plan's tank_capacity_l)
+    tank_fill_l: float | Sequence[float | None] | None = None
     geofence_margin_m: float = 20.0
     upload_geofence: bool = True
     takeoff_stagger_s: float = 1.0
     takeoff_timeout_s: float = 30.0
     transit_alt_extra: float = 2.0
-    transit_alt_step: float = 1.5
+    # altitude layers: PX4 SITL holds its reported height up to ~1.2 m off the height sent
+    # (1.7–3.5 m for 3 m) and its true height as far again off that; at 1.5 m two vehicles
+    # in neighbouring layers crossed 0.5 m apart in height while transiting
+    transit_alt_step: float = 2.5
     transit_speed: float = 3.0  # m/s, mission time
-    arrive_tol_m: float = 1.0
+    arrive_tol_m: float = 1.0  # horizontally
+    start_height_tol_m: float = 1.5  # the reported height's tolerance at the start
     # the plan starts once every vehicle of the cohort sits on its start: this close and this
     # slow horizontally (a vehicle still settling from the descent flies its first metres off
     # its line, a sliver unsprayed beside it), or after start_settle_s of mission time anyway
@@ -175,6 +203,11 @@ class MissionConfig:
     wind_resume_s: float = 10.0  # mission s below the limit (less 1 m/s) before spraying resumes
     pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
     pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
+    home_retry_s: float = 5.0  # wall s between returns re-sent to a vehicle left holding
+    # the guard: a vehicle flying nearer an obstacle's footprint (below its top + 1 m) or a
+    # neighbour than this stops the mission (all Hold) with an event, before it touches
+    guard_obstacle_m: float = 0.3
+    guard_separation_m: float = 1.0
     failsafe: FailsafeChoice = field(default_factory=FailsafeChoice)
     # gap re-fly after the main passes (the service's, gcs.planning.gaps); None: none
     refly_target_missed_pct: float | None = None
@@ -209,6 +242,7 @@ class Cohort:
     holding: str | None = None  # why it waits over its start (separation)
     descend_t0: float = 0.0  # loop time the descent to the plan's start began
     next_check: float = 0.0
+    next_note: float = math.inf  # loop time of the next "still waiting for" event
 
 
 class MissionRuntime:
@@ -224,6 +258,7 @@ class MissionRuntime:
         links: Sequence[VehicleLink | None],
         config: MissionConfig | None = None,
         start_at: Mapping[int, float] | None = None,
+        obstacles: Sequence[Any] = (),
     ) -> None:
         if len(links) != len(plan.drones):
             raise ValueError(f"{len(links)} links for a plan of {len(plan.drones)} drones")
@@ -271,6 +306,7 @@ class MissionRuntime:
         self._pump_sent = [-math.inf] * self.n  # time.monotonic() of the last pump command
         self._pump_stray = [False] * self.n  # reported spraying where it must not
         self._pump_idle = [False] * self.n  # reported not spraying where it must
+        self._home_sent = [-math.inf] * self.n  # time.monotonic() of the last return sent
         self._wind_paused = False  # paused by the wind limit (not by the operator)
         self._wind_calm_since = math.inf  # time.monotonic() since the wind is low again
         self._transit_from: list[np.ndarray] = [np.zeros(3)] * self.n
@@ -297,9 +333,25 @@ class MissionRuntime:
             sh + self.cfg.transit_alt_extra + i * self.cfg.transit_alt_step for i in range(self.n)
         ]
         self._paused_streaming: list[int] = []
+        # the proximity guard's obstacles (plan frame): footprints, tops, names
+        self._obstacles: tuple[np.ndarray, np.ndarray, list[str]] | None = None
+        if obstacles:
+            shapes = np.array([o.footprint for o in obstacles], dtype=object)
+            shapely.prepare(shapes)
+            tops = np.array([float(o.height) for o in obstacles])
+            names = [f"{o.kind} {k}" for k, o in enumerate(obstacles)]
+            self._obstacles = (shapes, tops, names)
         self._smc: dict[int, SMCController] = {}
         self._smc_t: dict[int, float] = {}
         self._gains = SMCGains.preset(self.cfg.smc_gains)
+        # the tank (module docstring, "Tank"): each drone's sortie breaks, what the start
+        # found aboard, who still gets the mission's fill, what finish() gave up
+        self.sortie_breaks = [list(d.sortie_breaks) for d in plan.drones]
+        self.tank_plan: dict[int, dict[str, Any]] = {}
+        self._fill_pending = set(self.active) if start_at is None else set()
+        self.finishing = False
+        self.given_up: dict[int, Breakpoint] = {}
+        self._refill_told: set[int] = set()
 
     def _set_start(self, i: int, tau: float) -> None:
         ref = self.sampler.sample(np.full(self.n, tau))
@@ -421,13 +473,23 @@ class MissionRuntime:
         lo, la = self.frame.to_lonlat(xs, ys)
         return [(float(a), float(o)) for a, o in zip(la, lo, strict=True)]
 
-    async def _preflight(self, vehicles: Sequence[int], on_fail: Phase = Phase.FAILED) -> None:
+    async def _preflight(
+        self, vehicles: Sequence[int], on_fail: Phase = Phase.FAILED, wait_s: float | None = None
+    ) -> None:
         for i in vehicles:
             self._move(i, Phase.PREFLIGHT, "mission started")
+        self._prepare_tanks(vehicles)
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.cfg.preflight_timeout_s
-        while (failures := self.preflight_failures(vehicles)) and loop.time() < deadline:
+        deadline = loop.time() + (self.cfg.preflight_timeout_s if wait_s is None else wait_s)
+        reports_due = loop.time() + TANK_REPORT_WAIT_S  # a tank that reports has by then
+        while (
+            (failures := self.preflight_failures(vehicles))
+            and loop.time() < deadline
+            and not (loop.time() > reports_due and self._only_fills_missing(failures))
+        ):
             await asyncio.sleep(0.2)
+        if not failures:
+            failures = self.tank_sorties(vehicles)
         if failures:
             for f in failures:
                 if self.runs[f.vehicle].phase == Phase.PREFLIGHT:
@@ -442,6 +504,10 @@ class MissionRuntime:
                 fs.offboard_loss_s, fs.gcs_loss_s, fs.gcs_loss_action, alt, alt, fs.takeoff_speed
             )
             params = link.behaviour.failsafe_params(choice)
+            # a take-off without an altitude (MAVSDK's) climbs to this; written here, long
+            # before the take-off: PX4's navigator read it late and climbed to its 2.5 m
+            # default when it was written just before
+            params[link.behaviour.takeoff_alt_param] = alt
             params.update(link.behaviour.sprayer_params(*self._sprayer_rate()))
             for name, value in params.items():
                 await link.param_set(name, value)
@@ -480,7 +546,7 @@ class MissionRuntime:
             if self.runs[i].phase != Phase.TAKEOFF:
                 return
             if loop.time() > deadline:
-                self._move(i, Phase.FAILED, f"arming refused: {link.last_error}")
+                self._fail(i, f"arming refused: {link.last_error}")
                 return
             await asyncio.sleep(0.3)
         if self.runs[i].phase != Phase.TAKEOFF:  # aborted while arming: stay on the ground
@@ -488,11 +554,12 @@ class MissionRuntime:
             return
         alt = self.transit_alt[i]
         if not await link.takeoff(alt):
-            self._move(i, Phase.FAILED, f"take-off refused: {link.last_error}")
+            self._fail(i, f"take-off refused: {link.last_error}")
             return
-        while link.state().alt_rel < alt - 1.0 and self.runs[i].phase == Phase.TAKEOFF:
+        low = alt - min(1.0, c.start_height_tol_m)
+        while link.state().alt_rel < low and self.runs[i].phase == Phase.TAKEOFF:
             if loop.time() > deadline:
-                self._move(i, Phase.FAILED, f"take-off did not reach {alt:.1f} m")
+                self._fail(i, f"take-off did not reach {alt:.1f} m")
                 return
             await asyncio.sleep(0.05)
         s = link.state()
@@ -501,8 +568,11 @@ class MissionRuntime:
             self._move(i, Phase.TRANSIT, f"airborne at {s.alt_rel:.1f} m")
 
     async def _launch(self, cohort: Cohort) -> None:
-        """Take-off of a cohort (staggered), then its transit starts on the stream."""
-        await asyncio.gather(*(self._takeoff_one(i, slot) for slot, i in enumerate(cohort.members)))
+        """Take-off of a cohort (staggered, the highest altitude layer first: a vehicle
+        climbing to its layer then only passes layers nobody flies yet, while those already
+        in transit are above it), then its transit starts on the stream."""
+        order = sorted(cohort.members, key=lambda i: -self.transit_alt[i])
+        await asyncio.gather(*(self._takeoff_one(i, slot) for slot, i in enumerate(order)))
         loop = asyncio.get_running_loop()
         cohort.t0 = loop.time()
         cohort.stage = "transit"
@@ -588,6 +658,7 @@ class MissionRuntime:
                 if r.phase == Phase.RETURNING:
                     self._move(i, Phase.LANDED, "disarmed after return")
                 r.streaming = False
+            self._keep_commanded(i, s, mono)
             if r.phase == Phase.SPRAYING and not self.paused:
                 why = None
                 if s.battery_pct < c.breakpoint_battery_pct:
@@ -601,11 +672,64 @@ class MissionRuntime:
                 elif self.tau_of(i) >= self.t_end[i] + c.end_hold_s:
                     self._return(i, "plan complete", Phase.RETURNING)
         self._check_wind(mono, states)
+        self._guard_proximity(states)
         self._advance_regroup(states, now)
         for cohort in self.cohorts:
             self._advance_cohort(cohort, states, now)
         self._send_all(states, now)
         self._maybe_finish(states)
+
+    def _guard_proximity(self, states: Sequence[Any]) -> None:
+        """Stop the mission (all Hold, an event) before a streamed vehicle touches an
+        obstacle or a neighbour: when what is left of its distance after braking from the
+        speed it closes at (v²/2a at ``GUARD_BRAKE_M_S2``) is under ``guard_obstacle_m`` to an
+        obstacle's footprint (below its top + 1 m), or when two vehicles on their present
+        velocities would come within ``guard_separation_m`` before they could brake. On
+        reported positions: the plan keeps more than this, so what trips it is tracking worse
+        than the plan allowed for."""
+        if self.paused:
+            return
+        live = [i for i in self._live() if math.isfinite(states[i].enu[0] + states[i].alt_rel)]
+        if not live:
+            return
+        c = self.cfg
+        p = np.array([[*states[i].enu[:2], states[i].alt_rel] for i in live])
+        v = np.array([states[i].velocity_enu for i in live], dtype=float)
+        v = np.where(np.isfinite(v), v, 0.0)
+        brake = 2.0 * GUARD_BRAKE_M_S2
+        why: tuple[int, str] | None = None
+        if self._obstacles:
+            shapes, tops, names = self._obstacles
+            pts = shapely.points(p[:, :2])
+            d = shapely.distance(shapes[None, :], pts[:, None])  # (vehicles, obstacles)
+            near = shapely.shortest_line(shapes[None, :], pts[:, None])
+            tip = shapely.get_coordinates(near).reshape(*d.shape, 2, 2)
+            n = (tip[..., 1, :] - tip[..., 0, :]) / np.maximum(d, 1e-6)[..., None]
+            closing = np.maximum(-(n * v[:, None, :2]).sum(-1), 0.0)
+            left = np.where(p[:, 2:3] < tops[None, :] + 1.0, d - closing**2 / brake, np.inf)
+            j, k = np.unravel_index(np.argmin(left), left.shape)
+            if left[j, k] < c.guard_obstacle_m:
+                why = (live[j], f"{d[j, k]:.2f} m from {names[k]}'s footprint at "
+                       f"{p[j, 2]:.1f} m, closing at {closing[j, k]:.1f} m/s")  # fmt: skip
+        if why is None and len(live) > 1:
+            # the closest approach on their present velocities within the time it takes to
+            # brake the speed they close at: two layers crossing 2.5 m apart in height close
+            # fast, and never come near
+            dp = p[:, None, :] - p[None, :, :]
+            dv = v[:, None, :] - v[None, :, :]
+            d = np.linalg.norm(dp, axis=-1)
+            rel = np.linalg.norm(dv, axis=-1)
+            t_stop = rel / GUARD_BRAKE_M_S2
+            t_min = np.clip(-(dp * dv).sum(-1) / np.maximum(rel**2, 1e-9), 0.0, t_stop)
+            d_min = np.linalg.norm(dp + dv * t_min[..., None], axis=-1)
+            np.fill_diagonal(d_min, np.inf)
+            j, k = np.unravel_index(np.argmin(d_min), d_min.shape)
+            if d_min[j, k] < c.guard_separation_m:
+                why = (live[j], f"{d[j, k]:.2f} m from vehicle {live[k]}, would come "
+                       f"{d_min[j, k]:.2f} m near at {rel[j, k]:.1f} m/s")  # fmt: skip
+        if why is not None:
+            self._event(why[0], f"guard: {why[1]}: all hold")
+            self.pause()
 
     def _guard_pump(self, i: int, s: Any, mono: float) -> None:
         """Hold the vehicle's reported pump to what the mission wants.
@@ -723,16 +847,43 @@ class MissionRuntime:
 
     def _arrived(self, s: Any, goal: np.ndarray, settle: bool) -> bool:
         """Whether a vehicle in state ``s`` is at ``goal`` (ENU, height above home): within
-        ``arrive_tol_m``, and with ``settle`` also within ``start_tol_m`` of it horizontally
-        and slower than ``start_speed_m_s`` (the plan's start rule)."""
-        p = np.array([*s.enu[:2], s.alt_rel])
-        if not np.linalg.norm(p - goal) < self.cfg.arrive_tol_m:
+        ``arrive_tol_m`` horizontally and ``start_height_tol_m`` in height, and with
+        ``settle`` also within ``start_tol_m`` of it horizontally and slower than
+        ``start_speed_m_s`` (the plan's start rule). Height and plane are apart: PX4 holds
+        its reported height up to a metre off the one sent, and a 3-D tolerance of 1 m kept
+        a formation over its start for 400 s."""
+        off = float(np.hypot(s.enu[0] - goal[0], s.enu[1] - goal[1]))
+        c = self.cfg
+        if not (off < c.arrive_tol_m and abs(s.alt_rel - goal[2]) < c.start_height_tol_m):
             return False
         if not settle:
             return True
-        off = float(np.linalg.norm(p[:2] - goal[:2]))
         speed = float(np.hypot(*s.velocity_enu[:2]))
-        return off < self.cfg.start_tol_m and not speed >= self.cfg.start_speed_m_s
+        return off < c.start_tol_m and not speed >= c.start_speed_m_s
+
+    def _note_waiting(
+        self,
+        cohort: Cohort,
+        waiting: list[tuple[int, np.ndarray]],
+        states: Sequence[Any],
+        now: float,
+    ) -> None:
+        """Every ``WAIT_NOTE_S`` of mission time a cohort waits for vehicles to reach their
+        slots, an event names them and how far off they are (an operator sees why nothing
+        starts; a 400 s silent wait was how PX4's height offset showed)."""
+        if not math.isfinite(cohort.next_note):
+            cohort.next_note = now + WAIT_NOTE_S / self.cfg.time_scale
+            return
+        if now < cohort.next_note:
+            return
+        cohort.next_note = now + WAIT_NOTE_S / self.cfg.time_scale
+        where = "; ".join(
+            f"{i}: {math.hypot(states[i].enu[0] - g[0], states[i].enu[1] - g[1]):.2f} m off, "
+            f"height {states[i].alt_rel:.2f} m for {g[2]:.2f} m, "
+            f"{math.hypot(*states[i].velocity_enu[:2]):.2f} m/s"
+            for i, g in waiting
+        )
+        self._event(None, f"{cohort.stage}: still waiting for {where}")
 
     def _advance_cohort(self, cohort: Cohort, states: Sequence[Any], now: float) -> None:
         if cohort.stage not in ("transit", "descend") or self.paused:
@@ -740,17 +891,20 @@ class MissionRuntime:
         live = [i for i in self._live() if i in cohort.members]
         if not live:
             return
-        ok = True
         settling = (now - cohort.descend_t0) * self.cfg.time_scale < self.cfg.start_settle_s
+        waiting = []
         for i in live:
             goal = (
                 np.array([*self._start[i, :2], self.transit_alt[i]])
                 if cohort.stage == "transit"
                 else self._start[i]
             )
-            ok &= self._arrived(states[i], goal, cohort.stage == "descend" and settling)
-        if not ok:
+            if not self._arrived(states[i], goal, cohort.stage == "descend" and settling):
+                waiting.append((i, goal))
+        if waiting:
+            self._note_waiting(cohort, waiting, states, now)
             return
+        cohort.next_note = math.inf
         if cohort.stage == "transit":
             if now < cohort.next_check:
                 return
@@ -974,38 +1128,229 @@ class MissionRuntime:
         self._move(i, phase, reason)
         self._smc.pop(i, None)
         self._smc_t.pop(i, None)
-        self._spawn(self.links[i].rtl(), i, "rtl")
+        self._home_sent[i] = time.monotonic()
+        self._spawn(self._send_home(i), i, "return")
+
+    def _fail(self, i: int, reason: str) -> None:
+        """Vehicle i failed its phase: ``failed``, its unflown share a breakpoint (the mission
+        ends incomplete, not completed), and never left without a command: armed or in the
+        air, its pump goes off and it is sent home (RTL, else land)."""
+        r = self.runs[i]
+        r.streaming = False
+        self._smc.pop(i, None)
+        self._smc_t.pop(i, None)
+        s = self.links[i].state()
+        if i not in self.open_breakpoint:  # its share is left: the mission is not complete
+            self._breakpoint(i, s.enu, f"failed: {reason}")
+        self._move(i, Phase.FAILED, reason)
+        if s.in_air or s.armed:
+            self._pump(i, False)
+            self._event(i, f"{reason}: pump off, sent home")
+            self._home_sent[i] = time.monotonic()
+            self._spawn(self._send_home(i), i, "return")
+
+    async def _send_home(self, i: int) -> bool:
+        """RTL; where the autopilot refuses it (PX4 does on the ground), land. Never a
+        disarm: a land detector that has not seen the take-off yet would cut the motors."""
+        link = self.links[i]
+        if await link.rtl():
+            return True
+        self._event(i, f"RTL refused ({link.last_error}): landing")
+        return await link.land()
+
+    def _keep_commanded(self, i: int, s: Any, mono: float) -> None:
+        """A vehicle the mission no longer streams (failed, returning, aborted) that holds in
+        the air — its return was lost or refused, or a failsafe left it in Hold — is sent
+        home again every ``home_retry_s``. A pilot's own mode is left alone."""
+        r = self.runs[i]
+        if r.streaming or r.lost or r.phase not in (Phase.FAILED, Phase.RETURNING, Phase.ABORTED):
+            return
+        if not (s.in_air and s.armed) or s.mode not in (Mode.HOLD, Mode.OFFBOARD):
+            return
+        if mono - self._home_sent[i] < self.cfg.home_retry_s:
+            return
+        self._home_sent[i] = mono
+        self._event(i, f"{r.phase} but holding in {s.mode}: sent home again")
+        self._spawn(self._send_home(i), i, "return")
 
     def _sortie_due(self, i: int) -> str | None:
         """The reason to send vehicle i home now if its trajectory reached a planned break
         (``DronePlan.sortie_breaks``) after the one it last resumed from, else None."""
-        breaks = self.plan.drones[i].sortie_breaks
+        breaks = self.sortie_breaks[i]
         ahead = [b for b in breaks if b > float(self.start_tau[i]) + 1e-6]
         if not ahead or self.tau_of(i) < ahead[0]:
             return None
         k = len(breaks) - len(ahead) + 1
         return f"{SORTIE_DONE} {k} of {len(breaks) + 1}, refill and resume"
 
+    # -- the tank (module docstring, "Tank") ---------------------------------------------------
+
+    def fill_of(self, i: int) -> float | None:
+        """The mission's fill for drone i [l] (``MissionConfig.tank_fill_l``), None: none."""
+        f = self.cfg.tank_fill_l
+        if f is None or isinstance(f, int | float):
+            return None if f is None else float(f)
+        return None if i >= len(f) or f[i] is None else float(f[i])
+
+    def _prepare_tanks(self, vehicles: Sequence[int]) -> None:
+        """Before the checks: each link's tank estimate integrates the plan's pump at this
+        mission's time scale; at the mission's start it holds the mission's fill; an estimate
+        still unknown is taken as the plan's tank capacity (each said in an event)."""
+        p = self.plan.params
+        for i in vehicles:
+            link = self.links[i]
+            link.set_tank_model(p.pump_flow_max_l_min, self.cfg.time_scale)
+            fill = self.fill_of(i) if i in self._fill_pending else None
+            self._fill_pending.discard(i)
+            if fill is not None:
+                link.fill_tank(fill)
+                self._event(i, f"tank filled to {fill:.2f} L (the mission's fill)")
+            elif link.state().tank_source == "unknown" and p.tank_capacity_l is not None:
+                link.fill_tank(p.tank_capacity_l)
+                self._event(
+                    i,
+                    f"tank level unknown: taken as full, the plan's {p.tank_capacity_l:g} L "
+                    "(give the mission's tank_fill_l otherwise)",
+                )
+
+    def _refill_l(self, i: int, aboard: float) -> float:
+        """What a refill puts in drone i's tank [l]: the plan's capacity, else the mission's
+        fill, else the last fill given on the vehicle, else what it has now."""
+        cap = self.plan.params.tank_capacity_l
+        given = self.links[i].tracker.tank_fill_given()
+        for v in (cap, self.fill_of(i), given if math.isfinite(given) else None):
+            if v is not None:
+                return float(v)
+        return aboard
+
+    def tank_sorties(self, vehicles: Sequence[int]) -> list[PreflightFailure]:
+        """Plan each drone's liquid against its tank aboard (see the module docstring): where
+        the tank less its reserve cannot spray the share up to its next planned break, split
+        the rest into sorties from here; record it all in :attr:`tank_plan` with an event.
+        Returns a ``tank`` failure for a drone no sortie can fly."""
+        p = self.plan.params
+        out: list[PreflightFailure] = []
+        for i in vehicles:
+            s = self.links[i].state()
+            tr = self.trajectories[i]
+            bp = self.open_breakpoint.get(i)  # a resume flies from it
+            tau0 = bp.mission_time if bp is not None else float(self.start_tau[i])
+            k0 = max(0, int(np.searchsorted(tr.t, tau0, side="right")) - 1)
+            t, xy, spray = tr.t[k0:], tr.position[k0:, :2], tr.spray[k0:]
+            speed = np.linalg.norm(tr.velocity[k0:], axis=1)
+            used = np.cumsum(sorties.litres_along(t, speed, spray, p))
+            need = float(used[-1]) if used.size else 0.0
+            done = [b for b in self.sortie_breaks[i] if b <= tau0 + 1e-6]
+            ahead = [b for b in self.sortie_breaks[i] if b > tau0 + 1e-6]
+            first = need if not ahead else float(np.interp(ahead[0], t, used))
+            aboard, split = s.tank_l, False
+            if math.isfinite(aboard) and aboard - p.tank_reserve_l < first - 1e-9:
+                try:
+                    so = sorties.plan_sorties(
+                        t, xy, speed, spray, p, aboard_l=aboard, refill_l=self._refill_l(i, aboard)
+                    )
+                except ValueError as e:
+                    why = (
+                        f"≈{aboard:.2f} L ({s.tank_source}) cannot spray the {need:.2f} L its "
+                        f"share needs from τ = {tau0:.1f} s: {e}"
+                    )
+                    out.append(PreflightFailure(i, s.sys_id, "tank", why))
+                    continue
+                ahead, split = list(so.breaks), True
+            self.sortie_breaks[i] = done + ahead
+            at = []
+            for b in done + ahead:
+                k = min(int(np.searchsorted(tr.t, b)), len(tr.t) - 1)
+                x, y = (float(v) for v in tr.position[k, :2])
+                lon, lat = self.frame.to_lonlat(x, y)
+                at.append(
+                    {"mission_time": round(b, 2), "x": round(x, 2), "y": round(y, 2),
+                     "lon": float(lon), "lat": float(lat)}
+                )  # fmt: skip
+            self.tank_plan[i] = {
+                "vehicle": i,
+                "from_mission_time": round(tau0, 2),
+                "liquid_l": round(need, 3),
+                "aboard_l": round(aboard, 3) if math.isfinite(aboard) else None,
+                "tank_source": s.tank_source,
+                "reserve_l": p.tank_reserve_l,
+                "sorties": len(done) + len(ahead) + 1,  # of the whole share
+                "breaks": at,  # every planned break of the share, those flown included
+                "split_for_tank": split,
+            }
+            have = f"≈{aboard:.2f} L {s.tank_source}" if math.isfinite(aboard) else "unknown"
+            if split:
+                where = ", ".join(f"τ = {a['mission_time']:.1f} s ({a['x']:.1f}, {a['y']:.1f})"
+                                  for a in at[len(done):])  # fmt: skip
+                self._event(
+                    i,
+                    f"tank: {have} less the {p.tank_reserve_l:g} L reserve cannot spray the "
+                    f"{need:.2f} L its share needs: split into {len(ahead) + 1} sorties, home "
+                    f"to refill at {where}",
+                )
+            else:
+                self._event(
+                    i,
+                    f"tank: {need:.2f} L planned, {have} aboard"
+                    + (f"; {len(ahead) + 1} planned sorties" if ahead else ""),
+                )
+        return out
+
+    def _only_fills_missing(self, failures: Sequence[PreflightFailure]) -> bool:
+        """Every failure is a tank no report changed within ``TANK_REPORT_WAIT_S`` (unknown,
+        or a low estimate): only a fill given over the API will, so the preflight need not
+        wait out its timeout (a resume's request is answered at once)."""
+        return all(
+            f.check == "tank" and self.links[f.vehicle].state().tank_source != "reported"
+            for f in failures
+        )
+
+    def _tank_break(self, bp: Breakpoint) -> bool:
+        """A breakpoint a refill closes: a planned sortie break, or a dry tank (unless the
+        mission leaves a dry tank's share to its gap re-fly, ``refly_target_missed_pct``)."""
+        if bp.reason.startswith(SORTIE_DONE):
+            return True
+        return bp.reason.startswith("tank empty") and self.cfg.refly_target_missed_pct is None
+
     def _awaiting_refill(self, i: int) -> bool:
+        """The mission waits for vehicle i: landed on an open breakpoint a refill and a
+        resume close (any with ``hold_for_refill``), until :meth:`finish` or an abort."""
         r = self.runs[i]
         bp = self.open_breakpoint.get(i)
-        planned = bp is not None and bp.reason.startswith(SORTIE_DONE)
         return (
-            (self.cfg.hold_for_refill or planned)
+            bp is not None
+            and (self.cfg.hold_for_refill or self._tank_break(bp))
             and not self.aborted
-            and i in self.open_breakpoint
+            and not self.finishing
             and r.phase == Phase.LANDED
             and not r.lost
         )
+
+    def left(self) -> list[dict[str, Any]]:
+        """The breakpoints whose rest of the share is unflown: given up by :meth:`finish`, or
+        still open (a mission that does not wait for them)."""
+        bps = {**self.given_up, **self.open_breakpoint}
+        return [
+            {**bp.__dict__, "given_up": i in self.given_up and i not in self.open_breakpoint}
+            for i, bp in sorted(bps.items())
+        ]
 
     def _maybe_finish(self, states: Sequence[Any]) -> None:
         def settled(i: int) -> bool:
             r = self.runs[i]
             if self._awaiting_refill(i):
+                if i not in self._refill_told and not states[i].armed:
+                    self._refill_told.add(i)
+                    bp = self.open_breakpoint[i]
+                    self._event(
+                        i,
+                        f"landed at its breakpoint τ = {bp.mission_time:.1f} s ({bp.reason}): "
+                        "waiting for its refill and resume, or the mission's finish",
+                    )
                 return False
             return r.lost or (r.phase in TERMINAL and not states[i].armed)
 
-        if all(settled(i) for i in self.cohort_of):
+        if all([settled(i) for i in self.cohort_of]):  # every one runs: each tells its wait
             for i in self.cohort_of:
                 r = self.runs[i]
                 if r.lost and r.phase not in TERMINAL:
@@ -1093,16 +1438,26 @@ class MissionRuntime:
                     self._return(i, reason, Phase.ABORTED)
             elif r.phase in (Phase.PLANNED, Phase.PREFLIGHT):
                 self._move(i, Phase.ABORTED, reason)
+            elif r.phase == Phase.FAILED and not r.lost:
+                s = self.links[i].state()
+                if s.armed or s.in_air:  # failed in the air: the abort reaches it too
+                    self._pump(i, False)
+                    self._home_sent[i] = time.monotonic()
+                    self._spawn(self._send_home(i), i, "return")
         self.paused = False
 
     def finish(self, reason: str = "operator finished") -> None:
-        """Give up the open breakpoints: the mission ends once every vehicle is down."""
+        """Give up the open breakpoints, and stop waiting for any that open later (a vehicle
+        still on its way to a sortie break): the mission ends once every vehicle is down,
+        what is left unflown in :meth:`left`."""
+        self.finishing = True
         for i in list(self.open_breakpoint):
             self._event(
                 i,
                 f"breakpoint τ = {self.open_breakpoint[i].mission_time:.1f} s "
                 f"left unflown ({reason})",
             )
+            self.given_up[i] = self.open_breakpoint[i]
         self.open_breakpoint.clear()
 
     def rtl_vehicle(self, i: int, reason: str = "operator RTL") -> None:
@@ -1112,7 +1467,8 @@ class MissionRuntime:
             # its autopilot took over (it may be holding): bring it home now
             self._event(i, f"{reason}: return commanded")
             self._pump(i, False)
-            self._spawn(self.links[i].rtl(), i, "rtl")
+            self._home_sent[i] = time.monotonic()
+            self._spawn(self._send_home(i), i, "return")
             return
         if r.phase not in (Phase.TAKEOFF, Phase.TRANSIT, Phase.SPRAYING):
             return
@@ -1131,11 +1487,13 @@ class MissionRuntime:
         if r.phase in (Phase.TRANSIT, Phase.SPRAYING) and not self.paused:
             self._start_stream(i, asyncio.get_running_loop().time())
 
-    async def resume_from_breakpoint(self, i: int) -> None:
+    async def resume_from_breakpoint(self, i: int, wait_launch: bool = True) -> None:
         """Fly vehicle i's share again from its open breakpoint (it has landed, been
         refilled): preflight for it alone, take-off, transit over the breakpoint, a separation
         check against the vehicles flying, then the plan from τ_b. Raises ``RuntimeError``
-        naming why not (no open breakpoint, not landed, lost, mission over, aborted)."""
+        naming why not (no open breakpoint, not landed, lost, mission over, aborted).
+        ``wait_launch=False`` returns once the preflight passed, the take-off under way (an
+        API request must not wait the half minute a real vehicle takes to climb)."""
         r = self.runs[i]
         bp = self.open_breakpoint.get(i)
         if bp is None:
@@ -1145,7 +1503,8 @@ class MissionRuntime:
         if r.lost or r.phase != Phase.LANDED:
             raise RuntimeError(f"vehicle {i} is {'lost' if r.lost else r.phase}, not landed")
         # A failed check raises PreflightError and leaves it landed, the breakpoint open.
-        await self._preflight([i], on_fail=Phase.LANDED)
+        # an operator's request is answered at once: checks that fail now are said now
+        await self._preflight([i], on_fail=Phase.LANDED, wait_s=None if wait_launch else 1.0)
         del self.open_breakpoint[i]
         self.start_tau[i] = bp.mission_time
         self.delta[i] = np.nan
@@ -1154,7 +1513,10 @@ class MissionRuntime:
         self.cohorts.append(cohort)
         self.cohort_of[i] = cohort
         self._event(i, f"resuming from breakpoint τ = {bp.mission_time:.2f} s ({bp.reason})")
-        await self._launch(cohort)
+        if wait_launch:
+            await self._launch(cohort)
+        else:
+            self._spawn(self._launch(cohort), i, "take-off")
 
     async def upload_fallback(self, i: int) -> bool:
         """Upload vehicle i's share as a standard mission (:mod:`gcs.mission.fallback`), so it
@@ -1212,6 +1574,8 @@ class MissionRuntime:
             "pump_events": [list(r.pump_events) for r in self.runs],
             "breakpoints": [b.__dict__ for b in self.breakpoints],
             "open_breakpoints": {i: b.__dict__ for i, b in self.open_breakpoint.items()},
+            "left": self.left(),
+            "sorties": [self.tank_plan[i] for i in sorted(self.tank_plan)],
             "transitions": [t.__dict__ for t in self.transitions],
             "stream": self.stats.summary(),
         }

@@ -9,7 +9,10 @@ observer is cancelled, its thread is not) and the store kept the stale phase.
 
 - :class:`VehiclePool`: one link per configured vehicle (``Settings.vehicles``, each on its
   backend), connected in the background with retries, so a vehicle switched on after the
-  service joins by itself. Vehicle ids: the spec's ``name`` or ``drone<k>``.
+  service joins by itself. Vehicle ids: the spec's ``name`` or ``drone<k>``. A link lives as
+  long as the service, and with it the vehicle's tank estimate (:mod:`gcs.vehicle.tank`): the
+  liquid one mission leaves is what the next starts from, until a fill is given
+  (:meth:`MissionService.set_tank`, or the mission's ``tank_fill_l``).
 - :class:`ActiveMission`: a :class:`MissionRuntime` task plus a 10 Hz *observer* that feeds the
   as-applied map (:class:`gcs.coverage.live.LiveCoverage`) from telemetry — every position
   report since its last round, at the time it arrived, with the pump state the vehicle
@@ -21,7 +24,12 @@ observer is cancelled, its thread is not) and the store kept the stale phase.
   With ``refly_target_missed_pct``, the main passes are followed by gap re-fly rounds
   (:mod:`gcs.planning.gaps`): each a runtime of its own over the vehicles it needs, its
   paths added to the map's plan for the deviation; the store keeps the main plan's
-  progress (a resume flies the plan, not a re-fly), closed once the target is met.
+  progress (a resume flies the plan, not a re-fly), closed once the target is met. A mission
+  whose main passes leave a breakpoint unflown (given up with ``finish``, or not waited for)
+  ends ``incomplete``, not ``completed``, unless its gap re-fly met the target; the report's
+  ``left`` has the missed area and those breakpoints, its ``sorties`` what the start planned
+  for the tanks aboard. The progress also records each tank level, which a resume after a
+  restart gives back to a vehicle the new process knows no tank of.
 - :class:`TelemetryFeed`: WebSocket fan-out. A frame of every vehicle's state at
   ``ws_rate_hz`` (≤ 10 Hz) and each mission event go into a bounded queue per client (oldest
   dropped when a client is slow), so no client can slow the flight loop or another client.
@@ -62,7 +70,10 @@ from gcs.vehicle.tlog import TlogWriter
 log = logging.getLogger(__name__)
 
 # runtime events an operator must see as faults (the rest are information)
-FAULT_WORDS = ("lost", "failed", "outside a spray segment", "autopilot switched", "not running")
+FAULT_WORDS = (
+    "lost", "failed", "outside a spray segment", "autopilot switched", "not running", "guard:",
+    "sent home again",
+)  # fmt: skip
 PUMP_REPORT_S = 1.5  # mission s: the reported pump state may lag a command this long
 
 
@@ -101,6 +112,7 @@ def state_dict(vehicle_id: str, s: VehicleState, connected: bool) -> dict[str, A
         "in_air": s.in_air,
         "battery_pct": num(s.battery_pct),
         "tank_l": num(s.tank_l),
+        "tank_source": s.tank_source,
         "pump": num(s.pump),
         "gps_fix": s.gps_fix,
         "satellites": s.satellites,
@@ -352,9 +364,12 @@ class MissionService:
             if vid in self.busy_vehicles():
                 other = self.busy_vehicles()[vid]
                 raise ServiceError(409, f"vehicle {vid} is flying mission {other}")
+        if start_at is not None:
+            await self._restore_tanks(mission_id, vehicle_ids, start_at)
         links: list[VehicleLink | None] = [self.pool.links[v] for v in vehicle_ids]
         cfg = self.mission_config(config)
-        runtime = MissionRuntime(plan, links, cfg, start_at=start_at)
+        self.check_clearance(plan, cfg.control)
+        runtime = MissionRuntime(plan, links, cfg, start_at=start_at, obstacles=fld.obstacles)
         # Samples are stamped in mission seconds but taken on the wall clock: a telemetry gap
         # is 1 s of wall time (at time_scale 3, 1 mission second is a mere 3 samples).
         cov = restored or LiveCoverage.from_plan(
@@ -377,6 +392,26 @@ class MissionService:
         am.task = loop.create_task(self._fly(am))
         am.observer = loop.create_task(self._observe(am))
         return am
+
+    def check_clearance(self, plan: Plan, control: str) -> None:
+        """Refuse (422) a plan whose closest pass of an obstacle is nearer than what this
+        control mode strays on these vehicles (``tracking_allowance_m``, measured) plus the
+        drone's half-span: the plan's clearance must hold for the tracking the vehicles
+        achieve, not for a perfect flight."""
+        strays = self.settings.tracking_allowance_m.get(control)  # type: ignore[call-overload]
+        kept = plan.metrics.min_obstacle_clearance_m
+        if strays is None or kept is None:
+            return
+        need = strays + self.settings.drone_half_span_m
+        if kept < need:
+            clearance = plan.params.apf.clearance + need - kept
+            raise ServiceError(
+                422,
+                f"plan passes {kept:.2f} m from an obstacle; {control} control strays up to "
+                f"{strays:.2f} m on these vehicles (tracking_allowance_m) and a drone spans "
+                f"{self.settings.drone_half_span_m:.2f} m: re-plan with apf.clearance ≥ "
+                f"{clearance:.2f} m, or fly a control mode that tracks closer",
+            )
 
     async def _set_state(self, am: ActiveMission, state: str, text: str | None = None) -> None:
         am.state = state
@@ -408,9 +443,18 @@ class MissionService:
             final = "aborted" if rt.aborted else "completed"
             if all(r.phase == Phase.FAILED for i, r in enumerate(rt.runs) if i in rt.active):
                 final = "failed"
+            text = None
             if final == "completed":
                 await self._gap_refly(am)
-            await self._finish(am, final)
+                if (left := self.area_left(am)) is not None:  # a dry field is never completed
+                    final = "incomplete"
+                    who = ", ".join(b["vehicle_id"] for b in left["open_breakpoints"])
+                    text = (
+                        f"mission incomplete: {left['missed_m2']:.0f} m² "
+                        f"({left['missed_pct']:.1f} %) missed; left unflown from the "
+                        f"breakpoints of {who}"
+                    )
+            await self._finish(am, final, text)
         except PreflightError as e:
             await self._finish(am, "failed", f"preflight refused: {e}")
         except asyncio.CancelledError:
@@ -509,7 +553,13 @@ class MissionService:
                 self.pool.links.get(vid) if i in g.flyers else None
                 for i, vid in enumerate(am.vehicle_ids)
             ]
-            rt = MissionRuntime(g.plan, links, cfg, start_at=dict.fromkeys(g.flyers, 0.0))
+            rt = MissionRuntime(
+                g.plan,
+                links,
+                cfg,
+                start_at=dict.fromkeys(g.flyers, 0.0),
+                obstacles=am.field.obstacles,
+            )
             await self._sync(am)  # the previous runtime's last events, before the switch
             for i in g.flyers:
                 tr = rt.trajectories[i]
@@ -663,11 +713,129 @@ class MissionService:
             if want != am.state:
                 await self._set_state(am, want)
 
+    async def _restore_tanks(
+        self, mission_id: str, vehicle_ids: list[str], start_at: dict[int, float]
+    ) -> None:
+        """A resume after a service restart: a vehicle whose tank this process knows nothing
+        of (new link, no report) gets the level its estimate had when the mission's progress
+        was last recorded (``progress_of``), with an event; a fresher estimate is kept."""
+        rec = await self._db(self.store.get_mission, mission_id)
+        stored = {
+            int(b["vehicle"]): b
+            for b in (rec.breakpoints if rec is not None else [])
+            if isinstance(b, dict) and isinstance(b.get("tank_l"), int | float)
+        }
+        for i in start_at:
+            link = self.pool.links.get(vehicle_ids[i])
+            b = stored.get(i)
+            if link is None or b is None or link.state().tank_source != "unknown":
+                continue
+            if b.get("tank_source") != "estimated" or not b["tank_l"] >= 0:
+                continue
+            link.fill_tank(float(b["tank_l"]))
+            text = (
+                f"vehicle {vehicle_ids[i]}: tank estimate restored to {b['tank_l']:.2f} L "
+                "(its last recorded level)"
+            )
+            await self._db(self.store.add_event, mission_id, "info", text, vehicle=i)
+
+    def area_left(self, am: ActiveMission) -> dict[str, Any] | None:
+        """What the main passes left unflown: the breakpoints given up or still open
+        (:meth:`MissionRuntime.left`) and the missed area; None when nothing is, or a gap
+        re-fly brought missed within its target (the field is done)."""
+        bps = am.main.left()
+        if not bps:
+            return None
+        cov = am.coverage.coverage()
+        target = am.main.cfg.refly_target_missed_pct
+        if am.refly and target is not None and cov.missed_pct <= target:
+            return None
+        return {
+            "missed_m2": round(cov.missed_m2, 2),
+            "missed_pct": round(cov.missed_pct, 3),
+            "open_breakpoints": [{**b, "vehicle_id": am.vehicle_ids[b["vehicle"]]} for b in bps],
+        }
+
+    async def finish_interrupted(self, mission_id: str) -> None:
+        """End a mission a service restart interrupted without flying the rest: ``incomplete``
+        where its recorded progress has a share left (``completed`` where none), the report
+        from its last coverage snapshot with what is left."""
+        rec = await self._db(self.store.get_mission, mission_id)
+        if rec is None or rec.state != "interrupted":
+            raise ServiceError(409, f"mission {mission_id} is not interrupted")
+        bps = [b for b in rec.breakpoints if isinstance(b, dict) and b.get("remaining")]
+        snap = await self._db(self.store.latest_coverage, mission_id)
+        figs = dict(snap.figures) if snap is not None else {}
+        left = None
+        if bps:
+            left = {
+                "missed_m2": figs.get("missed_m2"),
+                "missed_pct": figs.get("missed_pct"),
+                "open_breakpoints": [
+                    {
+                        **{k: v for k, v in b.items() if k != "sorties"},
+                        "given_up": True,
+                        "vehicle_id": rec.vehicle_ids[int(b["vehicle"])],
+                    }
+                    for b in bps
+                ],
+            }
+        recorded = [
+            b["sorties"] for b in rec.breakpoints if isinstance(b, dict) and b.get("sorties")
+        ]
+        report = {**(rec.report or {}), **figs, "left": left, "sorties": recorded or None}
+        state = "incomplete" if bps else "completed"
+        await self._db(self.store.set_report, mission_id, report)
+        text = f"mission {state}: finished after the interruption"
+        if left is not None:
+            text += f", {len(bps)} vehicle share(s) left unflown"
+        await self._db(self.store.add_event, mission_id, "transition", text, data=None)
+        await self._db(self.store.set_mission_state, mission_id, state)
+        self.feed.publish({"type": "event", "mission": mission_id, "kind": "transition",
+                           "text": text})  # fmt: skip
+
+    def sorties_of(self, am: ActiveMission) -> list[dict[str, Any]] | None:
+        """Per vehicle of the main passes, its sorties as the start planned them for the tank
+        aboard (:attr:`MissionRuntime.tank_plan`), None before its preflight passed."""
+        plan = am.main.tank_plan
+        if not plan:
+            return None
+        return [{**plan[i], "vehicle_id": am.vehicle_ids[i]} for i in sorted(plan)]
+
+    async def set_tank(self, vid: str, litres: float) -> dict[str, Any]:
+        """The operator's or the farm system's word that vehicle ``vid``'s tank holds
+        ``litres`` now (a refill): its estimate starts there. ServiceError: unknown (404),
+        not connected or armed (409), more than the tank of the mission flying it (422)."""
+        if vid not in self.pool.specs:
+            raise ServiceError(404, f"vehicle {vid!r} is not configured")
+        link = self.pool.links.get(vid)
+        if link is None or not self.pool.connected.get(vid):
+            why = self.pool.errors.get(vid, "no heartbeat")
+            raise ServiceError(409, f"vehicle {vid} is not connected ({why}): no tank to fill")
+        s = link.state()
+        if s.armed:
+            raise ServiceError(409, f"vehicle {vid} is armed: refill it on the ground")
+        mid = self.busy_vehicles().get(vid)
+        am = self.active.get(mid) if mid is not None else None
+        cap = am.plan.params.tank_capacity_l if am is not None else None
+        if cap is not None and litres > cap + 1e-9:
+            raise ServiceError(
+                422, f"fill_l: {litres:g} L is more than the {cap:g} L tank of mission {mid}"
+            )
+        link.fill_tank(litres)
+        text = f"vehicle {vid}: tank filled to {litres:.2f} L"
+        if am is not None:
+            await self._note(am, text)
+        else:
+            await self._db(self.store.add_event, None, "operator", text, data=None)
+        return self.pool.state(vid)
+
     def progress_of(self, am: ActiveMission, i: int) -> dict[str, Any]:
-        """Where vehicle i stands in its share: τᵢ and whether the rest is still to fly."""
+        """Where vehicle i stands in its share: τᵢ and whether the rest is still to fly, with
+        its tank (so a resume after a restart starts from the level it had) and its sorties."""
         rt = am.main
         r = rt.runs[i]
-        bp = rt.open_breakpoint.get(i)
+        bp = rt.open_breakpoint.get(i) or rt.given_up.get(i)
         tau = bp.mission_time if bp is not None else rt.tau_of(i)
         done = r.phase == Phase.LANDED and bp is None and tau >= rt.t_end[i]
         return {
@@ -676,6 +844,9 @@ class MissionService:
             "remaining": not done and r.phase != Phase.FAILED,
             "phase": str(r.phase),
             "reason": bp.reason if bp is not None else "progress",
+            "tank_l": tank if math.isfinite(tank := rt.links[i].state().tank_l) else None,
+            "tank_source": rt.links[i].state().tank_source,
+            "sorties": rt.tank_plan.get(i),
         }
 
     async def _snapshot(self, am: ActiveMission) -> None:
@@ -685,6 +856,20 @@ class MissionService:
 
     def coverage_figures(self, am: ActiveMission) -> dict[str, Any]:
         return am.coverage.figures().to_dict()
+
+    def pump_commands(self, am: ActiveMission) -> list[dict[str, Any]]:
+        """Per vehicle: pump switches commanded and acknowledged, main passes and the last
+        re-fly round (flow updates under dose control are not counted)."""
+        rts = [am.main] if am.runtime is am.main else [am.main, am.runtime]
+        out = []
+        for i in range(len(am.vehicle_ids)):
+            ev = [e for rt in rts for e in rt.runs[i].pump_events]
+            out.append({
+                "commands": len(ev),
+                "accepted": sum(1 for e in ev if e[2]),
+                "on_at_end": bool(ev and ev[-1][1]),
+            })  # fmt: skip
+        return out
 
     def report(self, am: ActiveMission) -> dict[str, Any]:
         """The paper's table for this flight."""
@@ -696,6 +881,9 @@ class MissionService:
             "phases": [str(main.runs[i].phase) for i in main.active],
             "breakpoints": [asdict(b) for b in main.breakpoints],
             "refly": am.refly,
+            "pump": self.pump_commands(am),
+            "sorties": self.sorties_of(am),
+            "left": self.area_left(am),
             "predicted": {
                 "missed_pct": am.plan.metrics.predicted_missed_pct,
                 "over_sprayed_pct": am.plan.metrics.predicted_over_sprayed_pct,
@@ -724,6 +912,8 @@ class MissionService:
             rt.resume()
         elif what == "abort":
             rt.abort("operator abort")
+        elif what == "finish":
+            rt.finish("finished by the operator or the farm system")
         elif what in ("rtl", "resume_vehicle"):
             if vehicle is None or vehicle not in rt.active:
                 raise ServiceError(404, f"vehicle index {vehicle} is not in mission {mission_id}")
@@ -736,7 +926,7 @@ class MissionService:
                     raise ServiceError(409, str(e)) from None
             else:
                 try:
-                    await rt.resume_from_breakpoint(vehicle)
+                    await rt.resume_from_breakpoint(vehicle, wait_launch=False)
                 except (RuntimeError, PreflightError) as e:
                     raise ServiceError(409, str(e)) from None
         else:

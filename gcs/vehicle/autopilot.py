@@ -79,6 +79,11 @@ class AutopilotBehaviour:
     """What differs between autopilots (subclass per brand)."""
 
     name = "generic"
+    # the parameter a take-off without an altitude climbs to (MAVSDK's takeoff writes it)
+    takeoff_alt_param = "MIS_TAKEOFF_ALT"
+    # global setpoints with their altitude above mean sea level (home's + the height) rather
+    # than relative to home: where the autopilot's relative frame is not to be trusted
+    setpoint_alt_amsl = False
 
     def mode_command(self, mode: Mode) -> ModeCommand:
         raise NotImplementedError
@@ -140,6 +145,10 @@ _INT_TYPES = {
 
 class PX4(AutopilotBehaviour):
     name = "px4"
+    # PX4 v1.16 turns a MAV_FRAME_GLOBAL_RELATIVE_ALT_INT setpoint into local z as
+    # (home_alt − ref_alt) − h where ref_alt − home_alt − h is right (mavlink_receiver.cpp):
+    # the vehicle held 2 × (home − EKF origin) off the height sent, 7.4 m for 10 m in SITL
+    setpoint_alt_amsl = True
     _MODES: ClassVar[dict[Mode, tuple[int, int]]] = {
         Mode.HOLD: (4, 3),
         Mode.OFFBOARD: (6, 0),
@@ -170,7 +179,10 @@ class PX4(AutopilotBehaviour):
     def failsafe_params(self, f: FailsafeChoice) -> dict[str, float]:
         return {
             "COM_OF_LOSS_T": f.offboard_loss_s,
-            "COM_OBL_RC_ACT": 0,  # position hold fallback; without RC PX4 returns
+            # Return: with 0 (position mode) and no RC, PX4 v1.16 SITL fell to position mode,
+            # could not run it ("Matching flight task was not able to run") and landed where
+            # it was, in the crop
+            "COM_OBL_RC_ACT": 3,
             "COM_DL_LOSS_T": f.gcs_loss_s,
             "NAV_DLL_ACT": _DLL[f.gcs_loss_action],
             "RTL_RETURN_ALT": f.rtl_alt,

@@ -252,7 +252,10 @@ class MavlinkLink(VehicleLink):
             tr.update(attitude=(m.roll, -m.pitch, yaw_ned_to_enu_rad(m.yaw)))
         elif t == "SYS_STATUS":
             pct = float(m.battery_remaining) if m.battery_remaining >= 0 else math.nan
-            tr.update(battery_pct=pct, battery_v=m.voltage_battery / 1e3)
+            prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
+            armable = bool(m.onboard_control_sensors_health & prearm) if (
+                m.onboard_control_sensors_present & prearm) else None  # fmt: skip
+            tr.update(battery_pct=pct, battery_v=m.voltage_battery / 1e3, armable=armable)
         elif t == "GPS_RAW_INT":
             tr.update(gps_fix=int(m.fix_type), satellites=int(m.satellites_visible))
         elif t == "HOME_POSITION":
@@ -351,7 +354,7 @@ class MavlinkLink(VehicleLink):
         p7 = self.behaviour.takeoff_param7(rel_alt, home_amsl)
         return await self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, p7)
 
-    async def set_pump(self, fraction: float) -> bool:
+    async def _send_pump(self, fraction: float) -> bool:
         cmd, p = self.behaviour.pump_command(fraction)
         return await self.command(cmd, *p)
 
@@ -378,16 +381,17 @@ class MavlinkLink(VehicleLink):
         v = sp.velocity_ned or (0.0, 0.0, 0.0)
         a = sp.accel_ned or (0.0, 0.0, 0.0)
         yaw = sp.yaw_ned if math.isfinite(sp.yaw_ned) else 0.0
+        amsl, alt = self.setpoint_altitude(sp.alt_rel)
         self._send(
             "set_position_target_global_int",
             self._boot_ms(),
             self.sys_id or 1,
             1,
-            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            mav.MAV_FRAME_GLOBAL_INT if amsl else mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
             self._mask(sp.velocity_ned, sp.accel_ned, sp.yaw_ned),
             round(sp.lat * 1e7),
             round(sp.lon * 1e7),
-            float(sp.alt_rel),
+            float(alt),
             *map(float, v),
             *map(float, a),
             float(yaw),

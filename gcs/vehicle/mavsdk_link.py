@@ -84,6 +84,8 @@ _MODES = {
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 NAMED_VALUE_FLOAT_ID = 251
 WIND_COV_ID = 231
+# PX4's navigator took a MIS_TAKEOFF_ALT written less than this before NAV_TAKEOFF too late
+TAKEOFF_PARAM_SETTLE_S = 1.5
 
 
 class MavsdkHub:
@@ -165,6 +167,7 @@ class MavsdkLink(VehicleLink):
         self._conn: Any = None
         self._home_amsl = math.nan
         self._ptypes: dict[str, str] = {}
+        self._written: dict[str, float] = {}  # parameter → time.monotonic() of its last write
 
     async def connect(self, timeout: float = 10.0) -> None:
         async with self.hub.lock:
@@ -257,6 +260,7 @@ class MavsdkLink(VehicleLink):
         )
         tel.subscribe_flight_mode(lambda f, _: tr.update(mode=str(_MODES.get(f, Mode.UNKNOWN))))
         tel.subscribe_armed(lambda a, _: tr.update(armed=bool(a)))
+        tel.subscribe_health(lambda h, _: tr.update(armable=bool(h.is_armable)))
         tel.subscribe_in_air(lambda a, _: tr.update(in_air=bool(a)))
         tel.subscribe_battery(
             lambda b, _: tr.update(battery_pct=b.remaining_percent, battery_v=b.voltage_v)
@@ -330,8 +334,20 @@ class MavsdkLink(VehicleLink):
         return await self._call(self.action.disarm)
 
     async def takeoff(self, rel_alt: float) -> bool:
-        if not await self._call(self.action.set_takeoff_altitude, float(rel_alt)):
+        """Action.takeoff climbs to MIS_TAKEOFF_ALT: it is checked (the mission writes it at
+        preflight) and, where it differs, written, read back and given a second. PX4 v1.16's
+        navigator read a value written just before the take-off late and climbed to its
+        2.5 m default ("Using default takeoff altitude: 2.5 m"), also when it was written at
+        preflight an instant before the first take-off: the take-off waits
+        ``TAKEOFF_PARAM_SETTLE_S`` after the write."""
+        want, name = float(rel_alt), self.behaviour.takeoff_alt_param
+        off = abs(await self.param_get(name) - want) > 0.01
+        if off and abs(await self.param_set(name, want) - want) > 0.01:
+            self.last_error = f"{name} did not take {want:.2f} m"
             return False
+        settle = TAKEOFF_PARAM_SETTLE_S - (time.monotonic() - self._written.get(name, -math.inf))
+        if settle > 0:  # written at preflight an instant ago (the first to take off)
+            await asyncio.sleep(settle)
         return await self._call(self.action.takeoff)
 
     async def set_mode(self, mode: Mode, timeout: float = 5.0) -> bool:
@@ -354,7 +370,7 @@ class MavsdkLink(VehicleLink):
             await asyncio.sleep(0.05)
         return True
 
-    async def set_pump(self, fraction: float) -> bool:
+    async def _send_pump(self, fraction: float) -> bool:
         return await self._call(self.action.set_actuator, 1, float(fraction))
 
     def send_setpoint(self, sp: PositionSetpoint) -> None:
@@ -362,11 +378,10 @@ class MavsdkLink(VehicleLink):
             self.last_error = f"setpoint not finite: {sp}"
             return
         yaw = math.degrees(sp.yaw_ned) if math.isfinite(sp.yaw_ned) else math.nan
-        self.offboard.set_position_global(
-            PositionGlobalYaw(
-                sp.lat, sp.lon, sp.alt_rel, yaw, PositionGlobalYaw.AltitudeType.REL_HOME
-            )
-        )
+        amsl, alt = self.setpoint_altitude(sp.alt_rel)
+        types = PositionGlobalYaw.AltitudeType
+        kind = types.AMSL if amsl else types.REL_HOME
+        self.offboard.set_position_global(PositionGlobalYaw(sp.lat, sp.lon, alt, yaw, kind))
         if self.hub.tlog is not None:
             mask = 8 | 16 | 32 | 64 | 128 | 256 | 2048 | (0 if math.isfinite(yaw) else 1024)
             self.hub.record_sent(
@@ -374,11 +389,11 @@ class MavsdkLink(VehicleLink):
                     int(time.monotonic() * 1000) & 0xFFFFFFFF,
                     self.sys_id or 1,
                     1,
-                    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    mav.MAV_FRAME_GLOBAL_INT if amsl else mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                     mask,
                     round(sp.lat * 1e7),
                     round(sp.lon * 1e7),
-                    float(sp.alt_rel),
+                    float(alt),
                     0.0,
                     0.0,
                     0.0,
@@ -458,6 +473,7 @@ class MavsdkLink(VehicleLink):
                 await asyncio.to_thread(self.param.set_param_int, name, int(value))
         except ParamError as e:
             raise LinkError(f"{self.url}: PARAM_SET {name}: {e}") from e
+        self._written[name] = time.monotonic()
         return await self.param_get(name, timeout)
 
     async def close(self) -> None:

@@ -124,3 +124,30 @@ def test_tlog_reads_back_with_pymavlink(tmp_path: Path) -> None:
     got = [log.recv_match(), log.recv_match()]
     assert [m.get_type() for m in got] == ["HEARTBEAT", "ATTITUDE"]
     assert got[1].roll == pytest.approx(0.1) and math.isclose(got[0]._timestamp, 1000.0)
+
+
+def test_px4_global_setpoints_carry_their_altitude_above_sea_level() -> None:
+    """PX4 v1.16 converts a relative-altitude setpoint with the home–origin offset's sign
+    wrong (it held 7.4 m for 10 m in SITL): to PX4 the link sends MAV_FRAME_GLOBAL_INT at
+    home's AMSL altitude plus the height; without a home, or to ArduPilot, relative."""
+    from types import SimpleNamespace
+
+    from gcs.vehicle.link import PositionSetpoint
+    from gcs.vehicle.mavlink_link import MavlinkLink
+
+    sent: list[tuple] = []
+    link = MavlinkLink("udpout:127.0.0.1:9")
+    link._conn = SimpleNamespace(mav=SimpleNamespace(
+        set_position_target_global_int_send=lambda *a: sent.append(a)))  # fmt: skip
+    sp = PositionSetpoint(47.39, 8.54, 3.0)
+    link.send_setpoint(sp)  # no home yet: relative
+    link.tracker.update(home=(47.39, 8.54, 488.25))
+    link.send_setpoint(sp)
+    link.behaviour = ArduPilot()
+    link.send_setpoint(sp)
+    frames = [(a[3], a[7]) for a in sent]
+    assert frames == [
+        (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3.0),
+        (mav.MAV_FRAME_GLOBAL_INT, 491.25),
+        (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 3.0),
+    ]

@@ -1,0 +1,196 @@
+"""MissionRuntime against fakes that behave the way real PX4 did where the runtime broke (#20).
+
+- a take-off that stops at PX4's 2.5 m default: the vehicle fails, and is sent home with its
+  pump off rather than left hovering; where RTL is refused it lands; one left holding is sent
+  home again; an abort reaches it too;
+- a vehicle holding its reported height 1.2 m off the one sent: the formation still assembles;
+- take-off order: the highest altitude layer first;
+- the proximity guard: a vehicle drifting toward a tree stops the mission (all Hold) before
+  it reaches the footprint.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import numpy as np
+import shapely
+from shapely.geometry import box
+
+from gcs.geo import LocalFrame
+from gcs.mission import MissionConfig, MissionRuntime
+from gcs.mission.runtime import wait_for
+from gcs.mission.state import Phase
+from gcs.planning.field import CircleObstacle, Field
+from gcs.planning.plan import PlanParams
+from gcs.planning.planner import plan_field
+from gcs.vehicle.autopilot import Mode
+from gcs.vehicle.link import PositionSetpoint
+from tests.unit.mission.test_runtime_fake import ORIGIN, FakeLink
+
+FAST = {"time_scale": 10.0, "takeoff_stagger_s": 0.0, "transit_speed": 20.0, "rate_hz": 50}
+
+
+def two_drone_plan(obstacles: tuple = ()):
+    f = Field(boundary=box(0, 0, 40, 30), origin=ORIGIN, obstacles=obstacles)
+    return plan_field(f, PlanParams(drones=2, spray_radius=2.5))
+
+
+class AirLink(FakeLink):
+    """A fake that reports being in the air while armed above the ground, and whose take-off
+    stops at ``takeoff_to`` (PX4's 2.5 m default when its MIS_TAKEOFF_ALT was read late);
+    ``refuse_rtl``: RTL is refused (the vehicle lands on LAND only); ``rtl_holds``: an
+    accepted RTL leaves it holding in Hold (a lost command)."""
+
+    def __init__(self, sys_id: int, east: float, takeoff_to: float | None = None) -> None:
+        super().__init__(sys_id, east)
+        self.takeoff_to = takeoff_to
+        self.refuse_rtl = False
+        self.rtl_holds = 0  # this many RTLs leave it in Hold
+
+    async def takeoff(self, rel_alt: float) -> bool:
+        self.calls.append("takeoff")
+        alt = rel_alt if self.takeoff_to is None else self.takeoff_to
+        self._up(alt_rel=alt, in_air=True, mode="TAKEOFF")
+        return True
+
+    async def set_mode(self, mode: Mode, timeout: float = 5.0) -> bool:
+        if mode == Mode.RTL and self.refuse_rtl:
+            self.calls.append("RTL refused")
+            self.last_error = "denied"
+            return False
+        if mode == Mode.RTL and self.rtl_holds > 0:
+            self.rtl_holds -= 1
+            self.calls.append("RTL")
+            self._up(mode="HOLD")
+            return True
+        ok = await super().set_mode(mode, timeout)
+        if mode in (Mode.RTL, Mode.LAND):
+            self._up(in_air=False)
+        return ok
+
+
+def test_a_takeoff_short_of_its_layer_fails_and_the_vehicle_is_sent_home() -> None:
+    links = [AirLink(1, 0.0, takeoff_to=2.5), AirLink(2, 5.0)]
+    links[0].rtl_holds = 1  # the first return is lost: it is sent home again
+    cfg = MissionConfig(**FAST, takeoff_timeout_s=0.5, home_retry_s=0.3)
+    rt = MissionRuntime(two_drone_plan(), links, cfg)
+    out = asyncio.run(asyncio.wait_for(rt.run(), 60))
+    assert out["phases"] == ["failed", "landed"]
+    calls = links[0].calls
+    assert "pump 0" in calls and calls.count("RTL") == 2, calls
+    assert not links[0].state().armed and not links[0].state().in_air
+    texts = [e[2] for e in rt.events if e[1] == 0]
+    assert any("did not reach" in t and "sent home" in t for t in texts), texts
+    assert any("holding in HOLD: sent home again" in t for t in texts), texts
+    # its share is left unflown: a breakpoint the mission reports (it ends incomplete)
+    (left,) = rt.left()
+    assert left["vehicle"] == 0 and left["reason"].startswith("failed: take-off did not reach")
+
+
+def test_a_refused_rtl_lands_and_an_abort_reaches_a_failed_vehicle() -> None:
+    links = [AirLink(1, 0.0, takeoff_to=2.5), AirLink(2, 5.0)]
+    links[0].refuse_rtl = True
+    cfg = MissionConfig(**FAST, takeoff_timeout_s=0.5, home_retry_s=60.0)
+    rt = MissionRuntime(two_drone_plan(), links, cfg)
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.runs[0].phase == Phase.FAILED, 10, "vehicle 0 failed")
+        await wait_for(lambda: "LAND" in links[0].calls, 5, "vehicle 0 landed")
+        n = len(links[0].calls)
+        links[0]._up(armed=True, in_air=True, mode="HOLD")  # say it took off again
+        rt.abort()
+        await wait_for(lambda: len(links[0].calls) > n + 1, 5, "the abort reached it")
+        return await asyncio.wait_for(task, 30)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["failed", "aborted"]
+    assert links[0].calls[-3:] == ["pump 0", "RTL refused", "LAND"], links[0].calls
+
+
+class LowLink(FakeLink):
+    """Holds its reported height ``low`` metres under every setpoint (PX4 held 1.7–1.8 m
+    reported for 3 m sent)."""
+
+    def __init__(self, sys_id: int, east: float, low: float) -> None:
+        super().__init__(sys_id, east)
+        self.low = low
+
+    def send_setpoint(self, sp: PositionSetpoint) -> None:
+        super().send_setpoint(sp)
+        self._up(alt_rel=sp.alt_rel - self.low)
+
+
+def test_a_formation_assembles_when_heights_are_a_metre_off() -> None:
+    links = [LowLink(1, 0.0, 1.2), FakeLink(2, 5.0)]
+    rt = MissionRuntime(two_drone_plan(), links, MissionConfig(**FAST))
+    out = asyncio.run(asyncio.wait_for(rt.run(), 60))
+    assert out["phases"] == ["landed", "landed"]
+    assert any("assembled" in e[2] for e in rt.events)
+
+
+def test_the_highest_layer_takes_off_first() -> None:
+    links = [FakeLink(1, 0.0), FakeLink(2, 5.0)]
+    rt = MissionRuntime(two_drone_plan(), links, MissionConfig(**FAST))
+    asyncio.run(asyncio.wait_for(rt.run(), 60))
+    takeoffs = sorted((t.mono, t.vehicle) for t in rt.transitions if t.dst == Phase.TAKEOFF)
+    assert [v for _, v in takeoffs] == [1, 0]
+    assert rt.transit_alt[1] > rt.transit_alt[0]
+
+
+class StrayLink(FakeLink):
+    """Once ``stray_to`` is set, ignores its setpoints and flies straight at that point
+    (ENU) at ``speed`` m/s of wall time: a vehicle whose tracking went astray."""
+
+    def __init__(self, sys_id: int, east: float, speed: float = 2.0) -> None:
+        super().__init__(sys_id, east)
+        self.speed = speed
+        self.stray_to: np.ndarray | None = None
+        self._t = 0.0
+
+    def send_setpoint(self, sp: PositionSetpoint) -> None:
+        if self.stray_to is None:
+            super().send_setpoint(sp)
+            return
+        now = time.monotonic()
+        dt = min(now - self._t, 0.1) if self._t else 0.0
+        self._t = now
+        s = self.tracker.snapshot()
+        p = np.array(s.enu[:2])
+        u = (self.stray_to - p) / max(float(np.linalg.norm(self.stray_to - p)), 1e-6)
+        p = p + u * self.speed * dt
+        lon, lat = LocalFrame(*ORIGIN).to_lonlat(float(p[0]), float(p[1]))
+        v = u * self.speed
+        self._up(lat=float(lat), lon=float(lon), velocity_enu=(float(v[0]), float(v[1]), 0.0))
+
+
+def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
+    tree = CircleObstacle(center=(20.0, 15.0), radius=1.0, height=8.0)
+    plan = two_drone_plan((tree,))
+    links = [StrayLink(1, 0.0, speed=3.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(**{**FAST, "time_scale": 2.0})
+    rt = MissionRuntime(plan, links, cfg, obstacles=[tree])
+    disc = tree.footprint
+    nearest = np.inf
+
+    async def go() -> None:
+        nonlocal nearest
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "plan" and rt.tau > 1.0, 10, "spraying")
+        links[0].stray_to = np.array(tree.center)
+        while not rt.paused and not task.done():
+            s = links[0].tracker.snapshot()
+            nearest = min(nearest, shapely.distance(disc, shapely.Point(*s.enu[:2])))
+            await asyncio.sleep(0.01)
+        assert rt.paused, "the guard never tripped"
+        rt.abort()
+        await asyncio.wait_for(task, 30)
+
+    asyncio.run(go())
+    guard = [e for e in rt.events if e[2].startswith("guard:")]
+    assert guard and guard[0][1] == 0 and "tree 0's footprint" in guard[0][2], rt.events
+    # it tripped with room to brake from 3 m/s at 2.5 m/s² (1.8 m), not at the footprint
+    assert 1.8 < nearest < 2.6, nearest
+    assert "HOLD" in links[1].calls  # everyone holds, not only the stray one
