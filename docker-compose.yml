@@ -46,6 +46,9 @@ services:
       GCS_DATABASE_URL: postgresql+psycopg://agrifleet:${POSTGRES_PASSWORD:-agrifleet}@postgres:5432/agrifleet
       GCS_DATA_DIR: /data
       GCS_DEFAULT_BACKEND: pymavlink
+      # what each control mode strayed on PX4 SITL (tests/px4): plans nearer an obstacle than
+      # this plus the drone's half-span are refused
+      GCS_TRACKING_ALLOWANCE_M: '{"trajectory": 1.5, "smc": 0.6}'
       GCS_VEHICLES: >-
         [{"url": "udpin://0.0.0.0:14540", "name": "drone1"},
          {"url": "udpin://0.0.0.0:14541", "name": "drone2"},
