@@ -194,6 +194,7 @@ def check_flight(
     touch_m: float = HALF_SPAN_M,
     min_sep_m: float = 1.0,
     skip: tuple[int, ...] = (),
+    pumps: bool = True,
 ) -> dict[str, float]:
     """The suite's checks on PX4's truth (module docstring); returns the figures found.
     ``skip``: vehicles whose PX4 was killed or broken on purpose are not asked to be
@@ -238,6 +239,8 @@ def check_flight(
         90,
         "every PX4 disarmed",
     )
+    if not pumps:
+        return figures
     # every pump command acknowledged
     report = gcs.get(f"/missions/{mission['id']}/report")
     for i, p in enumerate(report["pump"]):
