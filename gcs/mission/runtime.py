@@ -3,15 +3,17 @@
 Sequence. ``preflight`` (checks of :mod:`.preflight` polled until all pass or a timeout, then a
 :class:`PreflightError` naming each vehicle and check; geofence = the field's convex hull grown
 by ``geofence_margin_m``; failsafe parameters from :class:`FailsafeChoice` through the
-autopilot's behaviour, with per-vehicle return altitudes) → ``takeoff`` (vehicle i arms and
-climbs ``i × takeoff_stagger_s`` after the first, to its own transit altitude
-``spray_height + transit_alt_extra + i × transit_alt_step``: altitude separation while the
-paths to the formation's slots cross) → ``transit`` (offboard: a carrot moving at
+autopilot's behaviour, with per-vehicle return altitudes) → ``takeoff`` (one vehicle every
+``takeoff_stagger_s``, the highest layer first, each arms and climbs to its own transit
+altitude ``spray_height + transit_alt_extra + i × transit_alt_step``: altitude separation
+while the paths to the formation's slots cross; a vehicle that fails any phase in the air is
+sent home, pump off) → ``transit`` (offboard: a carrot moving at
 ``transit_speed`` to the first sample of its trajectory at transit altitude; when every live
 vehicle of the group is there, all descend to the plan's start; when all sit on it, within
 ``start_tol_m`` and slower than ``start_speed_m_s`` horizontally, the formation is assembled:
 a vehicle still settling would fly its first metres off its line, or within ``arrive_tol_m``
-once ``start_settle_s`` have passed) → ``spraying`` (the plan at the vehicle's mission time τᵢ) →
+once ``start_settle_s`` have passed; the height is judged apart, within
+``start_height_tol_m``) → ``spraying`` (the plan at the vehicle's mission time τᵢ) →
 ``returning`` (RTL, each as soon as its own share is flown) → ``landed``.
 
 Groups and clocks. Vehicles that start the plan together form a *cohort* (the formation at
@@ -28,7 +30,8 @@ loop's monotonic clock (not ``sleep(1/rate)`` after the work, which drifts by th
 a tick that is late by more than a period is skipped rather than sent in a burst, and counted.
 
 Control modes. ``trajectory`` (default): ``SET_POSITION_TARGET_GLOBAL_INT`` with the plan's
-velocity and acceleration feed-forward, altitude relative to each vehicle's home: the plan's
+velocity and acceleration feed-forward, altitude above each vehicle's home (sent as home's
+AMSL altitude plus it to PX4, :meth:`VehicleLink.setpoint_altitude`): the plan's
 ENU about the plan origin goes through :class:`gcs.geo.LocalFrame` to lat/lon, so no vehicle's
 local frame is assumed (DESIGN §3); plan z is height above each vehicle's home (flat field).
 ``smc``: while spraying, the paper's SMC motion loop (:class:`gcs.control.smc.SMCController`,
@@ -139,7 +142,7 @@ from gcs.geo import LocalFrame, yaw_enu_to_ned
 from gcs.mission.deconflict import Conflict, closest_approach
 from gcs.mission.fallback import mission_items
 from gcs.mission.preflight import PreflightError, PreflightFailure, check_vehicle
-from gcs.mission.state import TERMINAL, Breakpoint, Phase, Transition, VehicleRun
+from gcs.mission.state import ALLOWED, TERMINAL, Breakpoint, Phase, Transition, VehicleRun
 from gcs.planning import dose, drift, sorties
 from gcs.planning.plan import Plan
 from gcs.vehicle.autopilot import FailsafeChoice, Mode
@@ -507,7 +510,8 @@ class MissionRuntime:
             # a take-off without an altitude (MAVSDK's) climbs to this; written here, long
             # before the take-off: PX4's navigator read it late and climbed to its 2.5 m
             # default when it was written just before
-            params[link.behaviour.takeoff_alt_param] = alt
+            if link.behaviour.takeoff_alt_param is not None:
+                params[link.behaviour.takeoff_alt_param] = alt
             params.update(link.behaviour.sprayer_params(*self._sprayer_rate()))
             for name, value in params.items():
                 await link.param_set(name, value)
@@ -535,6 +539,15 @@ class MissionRuntime:
         await self._preflight(self.active)
 
     async def _takeoff_one(self, i: int, slot: int) -> None:
+        """Vehicle i's take-off (:meth:`_climb`); a link that stops answering fails it, and
+        it is sent home, rather than failing its whole cohort's launch."""
+        try:
+            await self._climb(i, slot)
+        except (LinkError, TimeoutError) as e:
+            if self.runs[i].phase == Phase.TAKEOFF:
+                self._fail(i, f"take-off: {e}")
+
+    async def _climb(self, i: int, slot: int) -> None:
         link, c = self.links[i], self.cfg
         await asyncio.sleep(slot * c.takeoff_stagger_s)
         if self.runs[i].phase != Phase.PREFLIGHT:  # aborted while waiting for its slot
@@ -553,7 +566,10 @@ class MissionRuntime:
             await link.disarm()
             return
         alt = self.transit_alt[i]
-        if not await link.takeoff(alt):
+        accepted = await link.takeoff(alt)
+        if self.runs[i].phase != Phase.TAKEOFF:  # aborted meanwhile: the abort sent it home
+            return
+        if not accepted:
             self._fail(i, f"take-off refused: {link.last_error}")
             return
         low = alt - min(1.0, c.start_height_tol_m)
@@ -689,7 +705,11 @@ class MissionRuntime:
         than the plan allowed for."""
         if self.paused:
             return
-        live = [i for i in self._live() if math.isfinite(states[i].enu[0] + states[i].alt_rel)]
+        live = [
+            i
+            for i in self._live()
+            if all(math.isfinite(v) for v in (*states[i].enu[:2], states[i].alt_rel))
+        ]
         if not live:
             return
         c = self.cfg
@@ -1136,6 +1156,8 @@ class MissionRuntime:
         ends incomplete, not completed), and never left without a command: armed or in the
         air, its pump goes off and it is sent home (RTL, else land)."""
         r = self.runs[i]
+        if Phase.FAILED not in ALLOWED[r.phase]:  # aborted or done meanwhile: said already
+            return
         r.streaming = False
         self._smc.pop(i, None)
         self._smc_t.pop(i, None)

@@ -72,7 +72,7 @@ log = logging.getLogger(__name__)
 # runtime events an operator must see as faults (the rest are information)
 FAULT_WORDS = (
     "lost", "failed", "outside a spray segment", "autopilot switched", "not running", "guard:",
-    "sent home again",
+    "sent home", "RTL refused",
 )  # fmt: skip
 PUMP_REPORT_S = 1.5  # mission s: the reported pump state may lag a command this long
 

@@ -79,8 +79,8 @@ class AutopilotBehaviour:
     """What differs between autopilots (subclass per brand)."""
 
     name = "generic"
-    # the parameter a take-off without an altitude climbs to (MAVSDK's takeoff writes it)
-    takeoff_alt_param = "MIS_TAKEOFF_ALT"
+    # the parameter a take-off without an altitude climbs to (MAVSDK's takeoff uses it)
+    takeoff_alt_param: str | None = None
     # global setpoints with their altitude above mean sea level (home's + the height) rather
     # than relative to home: where the autopilot's relative frame is not to be trusted
     setpoint_alt_amsl = False
@@ -149,6 +149,7 @@ class PX4(AutopilotBehaviour):
     # (home_alt − ref_alt) − h where ref_alt − home_alt − h is right (mavlink_receiver.cpp):
     # the vehicle held 2 × (home − EKF origin) off the height sent, 7.4 m for 10 m in SITL
     setpoint_alt_amsl = True
+    takeoff_alt_param = "MIS_TAKEOFF_ALT"
     _MODES: ClassVar[dict[Mode, tuple[int, int]]] = {
         Mode.HOLD: (4, 3),
         Mode.OFFBOARD: (6, 0),

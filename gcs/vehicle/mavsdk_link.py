@@ -341,8 +341,10 @@ class MavsdkLink(VehicleLink):
         preflight an instant before the first take-off: the take-off waits
         ``TAKEOFF_PARAM_SETTLE_S`` after the write."""
         want, name = float(rel_alt), self.behaviour.takeoff_alt_param
-        off = abs(await self.param_get(name) - want) > 0.01
-        if off and abs(await self.param_set(name, want) - want) > 0.01:
+        if name is None:  # this autopilot's take-off altitude is no parameter of ours to set
+            return await self._call(self.action.takeoff)
+        off = not abs(await self.param_get(name) - want) <= 0.01  # NaN: off
+        if off and not abs(await self.param_set(name, want) - want) <= 0.01:
             self.last_error = f"{name} did not take {want:.2f} m"
             return False
         settle = TAKEOFF_PARAM_SETTLE_S - (time.monotonic() - self._written.get(name, -math.inf))

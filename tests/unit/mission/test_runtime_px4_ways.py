@@ -26,7 +26,7 @@ from gcs.planning.field import CircleObstacle, Field
 from gcs.planning.plan import PlanParams
 from gcs.planning.planner import plan_field
 from gcs.vehicle.autopilot import Mode
-from gcs.vehicle.link import PositionSetpoint
+from gcs.vehicle.link import LinkError, PositionSetpoint
 from tests.unit.mission.test_runtime_fake import ORIGIN, FakeLink
 
 FAST = {"time_scale": 10.0, "takeoff_stagger_s": 0.0, "transit_speed": 20.0, "rate_hz": 50}
@@ -194,3 +194,45 @@ def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
     # it tripped with room to brake from 3 m/s at 2.5 m/s² (1.8 m), not at the footprint
     assert 1.8 < nearest < 2.6, nearest
     assert "HOLD" in links[1].calls  # everyone holds, not only the stray one
+
+
+class SlowTakeoffLink(AirLink):
+    """A take-off command that takes its time to be answered (MAVSDK reads and may wait on
+    MIS_TAKEOFF_ALT first); ``fail``: then refused, or the link stops answering."""
+
+    def __init__(self, sys_id: int, east: float, fail: str = "") -> None:
+        super().__init__(sys_id, east)
+        self.fail = fail
+
+    async def takeoff(self, rel_alt: float) -> bool:
+        await asyncio.sleep(0.3)
+        if self.fail == "refused":
+            return False
+        if self.fail == "silent":
+            raise LinkError("no COMMAND_ACK")
+        return await super().takeoff(rel_alt)
+
+
+def test_an_abort_while_a_takeoff_is_answered_and_a_silent_link_fail_one_vehicle() -> None:
+    # an abort while vehicle 0's take-off is in flight: its refusal comes after the abort
+    links = [SlowTakeoffLink(1, 0.0, "refused"), SlowTakeoffLink(2, 5.0)]
+    rt = MissionRuntime(two_drone_plan(), links, MissionConfig(**FAST))
+
+    async def go() -> None:
+        await rt.preflight()
+        task = asyncio.create_task(rt.fly())
+        await asyncio.sleep(0.1)
+        rt.abort()
+        try:
+            await asyncio.wait_for(task, 30)
+        except RuntimeError as e:  # nothing else: not a refused aborted → failed transition
+            assert str(e) == "no vehicle got airborne", repr(e)
+
+    asyncio.run(go())
+    assert [str(r.phase) for r in rt.runs] == ["aborted", "aborted"]
+    # a link that stops answering fails its vehicle (sent home), not the other's launch
+    links = [SlowTakeoffLink(1, 0.0, "silent"), SlowTakeoffLink(2, 5.0)]
+    rt = MissionRuntime(two_drone_plan(), links, MissionConfig(**FAST))
+    out = asyncio.run(asyncio.wait_for(rt.run(), 60))
+    assert out["phases"] == ["failed", "landed"]
+    assert any("take-off: no COMMAND_ACK" in e[2] for e in rt.events), rt.events
