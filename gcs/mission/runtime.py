@@ -157,6 +157,7 @@ PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehi
 TANK_REPORT_WAIT_S = 3.0  # wall s the preflight waits for a level before asking for a fill
 WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
 GUARD_BRAKE_M_S2 = 2.5  # what the proximity guard counts on Hold to brake at (PX4: 3 m/s²)
+GUARD_HORIZON_S = 0.5  # s: how far ahead the guard extrapolates two vehicles' velocities
 
 
 @dataclass(frozen=True)
@@ -739,7 +740,9 @@ class MissionRuntime:
             dv = v[:, None, :] - v[None, :, :]
             d = np.linalg.norm(dp, axis=-1)
             rel = np.linalg.norm(dv, axis=-1)
-            t_stop = rel / GUARD_BRAKE_M_S2
+            # only as far ahead as braking takes, and no more than GUARD_HORIZON_S: a straight
+            # line is no forecast of a formation's turn (0.92 m "near" from 3.8 m at 2.8 m/s)
+            t_stop = np.minimum(rel / GUARD_BRAKE_M_S2, GUARD_HORIZON_S)
             t_min = np.clip(-(dp * dv).sum(-1) / np.maximum(rel**2, 1e-9), 0.0, t_stop)
             d_min = np.linalg.norm(dp + dv * t_min[..., None], axis=-1)
             np.fill_diagonal(d_min, np.inf)
