@@ -157,6 +157,7 @@ PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehi
 TANK_REPORT_WAIT_S = 3.0  # wall s the preflight waits for a level before asking for a fill
 WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
 GUARD_BRAKE_M_S2 = 2.5  # what the proximity guard counts on Hold to brake at (PX4: 3 m/s²)
+RTL_OBSTACLE_MARGIN_M = 3.0  # m: the lowest return altitude above the tallest obstacle
 GUARD_HORIZON_S = 0.5  # s: how far ahead the guard extrapolates two vehicles' velocities
 
 
@@ -345,6 +346,8 @@ class MissionRuntime:
             tops = np.array([float(o.height) for o in obstacles])
             names = [f"{o.kind} {k}" for k, o in enumerate(obstacles)]
             self._obstacles = (shapes, tops, names)
+        tallest = max((float(o.height) for o in obstacles), default=0.0)
+        self._rtl_lift = max(0.0, tallest + RTL_OBSTACLE_MARGIN_M - min(self.transit_alt))
         self._smc: dict[int, SMCController] = {}
         self._smc_t: dict[int, float] = {}
         self._gains = SMCGains.preset(self.cfg.smc_gains)
@@ -504,8 +507,16 @@ class MissionRuntime:
         async def setup(i: int, link: VehicleLink) -> None:
             fs = self.cfg.failsafe
             alt = self.transit_alt[i]
+            # the autopilot's own return flies straight home at its return altitude: above
+            # every obstacle (its layer lifted by the tallest top's excess), descending over
+            # home to its layer. At the layer itself PX4 returned through an 8 m tree at 7.1 m.
             choice = FailsafeChoice(
-                fs.offboard_loss_s, fs.gcs_loss_s, fs.gcs_loss_action, alt, alt, fs.takeoff_speed
+                fs.offboard_loss_s,
+                fs.gcs_loss_s,
+                fs.gcs_loss_action,
+                alt + self._rtl_lift,
+                alt,
+                fs.takeoff_speed,
             )
             params = link.behaviour.failsafe_params(choice)
             # a take-off without an altitude (MAVSDK's) climbs to this; written here, long
