@@ -130,7 +130,8 @@ def test_tanks_too_small_split_the_mission_up_front_and_a_dry_field_is_never_com
         {**b, "mission_time": round(b["mission_time"], 3)}
         for b in report["left"]["open_breakpoints"]
     ]
-    assert got == same and report["missed_pct"] == pytest.approx(left["missed_pct"])
+    # ``left`` rounds its figures to 3 decimals, the report's own table does not
+    assert got == same and report["missed_pct"] == pytest.approx(left["missed_pct"], abs=5e-4)
     assert [s["sorties"] for s in report["sorties"]] == [2] * 5
     assert any(t.startswith("mission incomplete:") for t in _events(gcs, mid))
     assert all(not s["armed"] for s in gcs.fleet.snapshot())

@@ -64,14 +64,13 @@ def check_flown(rec: TrackRecorder, plan: Plan, vehicles: list[int], max_dev: fl
     """No sample within the tree's clearance while at spray height, pairwise separation of
     the vehicles at spray height held, and the pump-on samples near the planned path."""
     clear = TREE.radius + 0.5  # the planner keeps ≥ its clearance; allow tracking error
-    low: dict[int, np.ndarray] = {}
+    h = plan.params.spray_height
+    tracks: dict[int, np.ndarray] = {}
     for i in vehicles:
-        tr = rec.track(i)
-        at_height = tr[tr[:, 3] > 0.5 * plan.params.spray_height]
-        at_height = at_height[at_height[:, 3] < plan.params.spray_height + 1.0]
+        tr = tracks[i] = rec.track(i)
+        at_height = tr[(tr[:, 3] > 0.5 * h) & (tr[:, 3] < h + 1.0)]
         d_tree = np.hypot(at_height[:, 1] - TREE.center[0], at_height[:, 2] - TREE.center[1])
         assert d_tree.min() > clear, (i, d_tree.min())
-        low[i] = at_height
         spraying = tr[tr[:, 4] > 0.5]
         assert len(spraying) > 20, f"vehicle {i} barely sprayed"
         path = LineString(plan.drones[i].trajectory().position[:, :2])
@@ -79,12 +78,16 @@ def check_flown(rec: TrackRecorder, plan: Plan, vehicles: list[int], max_dev: fl
         assert float(np.max(dev)) < max_dev, (i, float(np.max(dev)))
     for a in vehicles:
         for b in vehicles:
-            if a < b and len(low[a]) and len(low[b]):
-                # sample times differ slightly: compare on vehicle a's times
-                xb = np.interp(low[a][:, 0], low[b][:, 0], low[b][:, 1])
-                yb = np.interp(low[a][:, 0], low[b][:, 0], low[b][:, 2])
-                both = (low[a][:, 0] >= low[b][0, 0]) & (low[a][:, 0] <= low[b][-1, 0])
-                gap = np.hypot(low[a][both, 1] - xb[both], low[a][both, 2] - yb[both])
+            if a < b:
+                # sample times differ slightly: b's whole track at a's times (interpolating
+                # only b's samples in the band would invent a straight flight across the
+                # stretch b spent above it), compared where both are in the band
+                ta, tb = tracks[a], tracks[b]
+                xb, yb, zb = (np.interp(ta[:, 0], tb[:, 0], tb[:, k]) for k in (1, 2, 3))
+                both = (ta[:, 0] >= tb[0, 0]) & (ta[:, 0] <= tb[-1, 0])
+                for z in (ta[:, 3], zb):
+                    both &= (z > 0.5 * h) & (z < h + 1.0)
+                gap = np.hypot(ta[both, 1] - xb[both], ta[both, 2] - yb[both])
                 if len(gap):
                     assert gap.min() > 1.0, (a, b, float(gap.min()))
 
