@@ -75,18 +75,23 @@ class RemoteFleet:
         self._lock = threading.Lock()
         args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
                 "--local-base-port", "0", "--speedup", repr(cfg.speedup), "--boot", "fast",
-                "--control-port", "0"] + (["--report-tank"] if cfg.report_tank else [])  # fmt: skip
+                "--control-port", "0", "--home", f"{cfg.home_lat!r},{cfg.home_lon!r}",
+                "--spacing", repr(cfg.spacing)] + (["--report-tank"] if cfg.report_tank else [])  # fmt: skip
         self.sim = SimProcess(args)
         self._control: Any = None
         self.endpoints: list[SimpleNamespace] = []
 
     def start(self) -> RemoteFleet:
         self.sim.start()
-        self.endpoints = [SimpleNamespace(**ep) for ep in self.sim.endpoints]
-        self._control = self.sim.control()
-        for i, snap in enumerate(self.snapshot()):  # the child's homes are the config's
-            lat, lon = self.config.home_of(i)
-            assert abs(snap["lat"] - lat) < 1e-6 and abs(snap["lon"] - lon) < 1e-6, (i, snap)
+        try:
+            self.endpoints = [SimpleNamespace(**ep) for ep in self.sim.endpoints]
+            self._control = self.sim.control()
+            for i, snap in enumerate(self.snapshot()):  # the child's homes are the config's
+                lat, lon = self.config.home_of(i)
+                assert abs(snap["lat"] - lat) < 1e-6 and abs(snap["lon"] - lon) < 1e-6, (i, snap)
+        except BaseException:
+            self.stop()
+            raise
         return self
 
     @property
