@@ -21,12 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from gcs.planning.astar import OccupancyGrid, astar_waypoints
+from gcs.planning.errors import PlanningError
 from gcs.planning.field import Field, PolygonObstacle, load_field_spec
 from gcs.planning.formation import band_width, formation_offsets, swath_width
 from gcs.planning.lanes import plan_lanes
 from gcs.planning.metrics import max_curvature, path_length, total_heading_change
-from gcs.planning.plan import PlanParams
-from gcs.planning.planner import PlanningError, effective_apf, plan_field
+from gcs.planning.plan import PlanParams, effective_apf
+from gcs.planning.planner import plan_field
 
 ROOT = Path(__file__).resolve().parent.parent
 FIELDS = ("paper_field", "l_field_hole", "many_obstacles")

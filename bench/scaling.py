@@ -36,9 +36,10 @@ import numpy as np
 from plan import astar_plan  # bench/plan.py: the same A* baseline
 from shapely.geometry import box
 
+from gcs.planning.errors import PlanningError
 from gcs.planning.field import CircleObstacle, Field, load_field_spec
 from gcs.planning.plan import PlanParams
-from gcs.planning.planner import PlanningError, plan_field
+from gcs.planning.planner import plan_field
 
 ROOT = Path(__file__).resolve().parent.parent
 AREAS_HA = (0.25, 1.0, 4.0, 16.0)

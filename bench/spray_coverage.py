@@ -70,7 +70,8 @@ from gcs.geo import LocalFrame
 from gcs.mission import MissionConfig, MissionRuntime, Phase
 from gcs.planning.field import Field, load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import plan_field, predict_coverage
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
 from gcs.sim.control import ControlClient
 from gcs.sim.ports import find_free_base
 from gcs.sim.process import SimProcess

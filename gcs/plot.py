@@ -16,8 +16,7 @@ from matplotlib.patches import Circle
 from matplotlib.patches import Polygon as MplPolygon
 
 from gcs.planning.field import CircleObstacle, Field
-from gcs.planning.plan import Plan
-from gcs.planning.planner import effective_apf
+from gcs.planning.plan import Plan, effective_apf
 
 DRONE_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2")
 

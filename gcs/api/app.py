@@ -62,10 +62,12 @@ from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission.export import qgc_plan, qgc_wpl
 from gcs.mission.service import MissionService, ServiceError
+from gcs.planning.errors import PlanningError
 from gcs.planning.field import Field, FieldError, field_from_spec
 from gcs.planning.kml import field_from_kml, kml_to_geojson
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import PlanningError, plan_field, predict_coverage
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
 from gcs.planning.planner import warm_up as warm_up_planner
 from gcs.store import FieldRecord, InUseError, InvalidValueError, MissionRecord, StoreError
 

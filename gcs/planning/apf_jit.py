@@ -1,5 +1,4 @@
-"""The APF step of :mod:`gcs.planning.apf`, the planner's window loop and its flight
-metrics, compiled (numba).
+"""The APF step of :mod:`gcs.planning.apf`, compiled (numba).
 
 Why. The planner flies every APF window at once, a few hundred steps of arrays of a few
 drones and obstacles: numpy's per-call overhead (≈ 100 calls a step) is most of a plan's
@@ -8,16 +7,10 @@ the same equations in the same order, including where numpy's version decides ov
 whole batch at once (a braking envelope applied again only if any pair in the batch needed
 one; the α rounds stopping when no drone in the batch needs a correction), so both give the
 same result to rounding (``tests/unit/planning/test_apf_jit.py`` holds them to 1e-9).
-:func:`fly_windows_loop` is ``planner.fly_windows``' loop around that step, step for step
-(the plans are sample for sample the same). Polygons are their edges, signed by an even-odd
-ray cast over all the polygon's rings (what ``shapely.contains_xy`` gives off the boundary; on
-it the distance is 0 either way).
-
-The plan's checks and metrics over every sample of every drone (clearance to circular
-obstacles, the closest pair of drones, curvature and heading change: :func:`circle_clearance`,
-:func:`closest_pair_loop`, :func:`curvature_loop`) are the planner's numpy functions as
-loops, one pass over the samples instead of a dozen (K, N) temporaries; the same results
-(``test_compiled_flight_metrics_are_the_numpy_ones``), ties resolved as numpy's argmin.
+Polygons are their edges, signed by an even-odd ray cast over all the polygon's rings (what
+``shapely.contains_xy`` gives off the boundary; on it the distance is 0 either way). The
+constants and gains it shares with the numpy step live in :mod:`gcs.planning.apf_config`; the
+loops around it (the planner's windows, the flight's metrics) in :mod:`gcs.planning.flight_jit`.
 """
 
 from __future__ import annotations
@@ -27,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.planning.apf import (
+from gcs.planning.apf_config import (
     BRAKE_ACROSS,
     D_MIN,
     D_STOP,
@@ -210,41 +203,9 @@ def _threatened(p, goal, gvel, centers, radii, b, i, j):
 
 
 @njit(cache=True)
-def step_compiled(
-    p,
-    v,
-    side,
-    goal,
-    gvel,
-    centers,
-    radii,
-    edges,
-    owner,
-    centroids,
-    poly_clearance,
-    cfg,
-    use_loop,
-    dt,
-    v_lim,
-):
-    """One APF step (see :func:`gcs.planning.apf.step`); ``cfg`` the float gains of
-    :func:`pack`, ``v_lim`` (B, N) each drone's own limit of its commanded speed under
-    ``v_max``. Returns (p, v, acceleration); ``side`` is updated in place."""
-    a1, a2, r_p, bgain, rho0, mu, loop_floor = (
-        cfg[0],
-        cfg[1],
-        cfg[2],
-        cfg[3],
-        cfg[4],
-        cfg[5],
-        cfg[6],
-    )
-    sep, sep_rho, b_sep, gain, v_max, a_max = cfg[7], cfg[8], cfg[9], cfg[10], cfg[11], cfg[12]
-    brake_fraction, ambiguity, repel_all = cfg[13], cfg[14], cfg[15] > 0.5
+def _attraction(p, goal, a1, a2, r_p):
+    """Error to the goal, its norm and the attraction ``a(l)·(g − p)`` of every drone."""
     nb, n = p.shape[0], p.shape[1]
-    d, nrm, cen = _distances(p, centers, radii, edges, owner, centroids, poly_clearance)
-    m = d.shape[2]
-    nc = radii.shape[0]
     e = goal - p
     e_norm = np.zeros((nb, n))
     f_pt = np.zeros((nb, n, 2))
@@ -255,6 +216,87 @@ def step_compiled(
             g = a1 if en < r_p else a2
             f_pt[b, i, 0] = g * e[b, i, 0]
             f_pt[b, i, 1] = g * e[b, i, 1]
+    return e_norm, f_pt
+
+
+@njit(cache=True)
+def _choose_sides(p, goal, gvel, d, cen, side, owner, nc, rho0, ambiguity):
+    """``apf.choose_sides``: release past the hysteresis, then entries in row-major order."""
+    nb, n, m = d.shape[0], d.shape[1], d.shape[2]
+    for b in range(nb):
+        for i in range(n):
+            for j in range(m):
+                if d[b, i, j] > HYSTERESIS * rho0:
+                    side[b, i, j] = 0
+    sin_amb = math.sin(ambiguity)
+    for b in range(nb):
+        for i in range(n):
+            for j in range(m):
+                if not (d[b, i, j] < rho0 and side[b, i, j] == 0):
+                    continue
+                own_i, amb_i = _own_side(p, goal, gvel, cen, b, i, j, sin_amb)
+                kept = _engaged(side, b, i, j, nc, owner)
+                if kept != 0:
+                    side[b, i, j] = kept
+                elif i == 0 or not amb_i:
+                    side[b, i, j] = own_i
+                else:
+                    lead = _engaged(side, b, 0, j, nc, owner)
+                    if lead != 0:
+                        side[b, i, j] = lead
+                    else:
+                        own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
+                        side[b, i, j] = own0
+
+
+@njit(cache=True)
+def _zone_forces(d, nrm, side, threat, f_pt, f_push, bgain, rho0, mu, loop_floor, loop_on):
+    """Repulsion and loop force of the obstacles in whose zone a drone is, added to
+    ``f_push`` in place."""
+    nb, n, m = d.shape[0], d.shape[1], d.shape[2]
+    for b in range(nb):
+        for i in range(n):
+            fx = 0.0
+            fy = 0.0
+            for j in range(m):
+                if d[b, i, j] < rho0 and threat[b, i, j]:
+                    dc = max(d[b, i, j], D_MIN)
+                    mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
+                    fx += mag * nrm[b, i, j, 0]
+                    fy += mag * nrm[b, i, j, 1]
+            f_push[b, i, 0] += fx
+            f_push[b, i, 1] += fy
+            if loop_on:
+                ptx, pty = f_pt[b, i, 0], f_pt[b, i, 1]
+                ptn = math.sqrt(ptx * ptx + pty * pty)
+                lx = 0.0
+                ly = 0.0
+                for j in range(m):
+                    mag = 0.0
+                    if d[b, i, j] < rho0 and threat[b, i, j]:
+                        dc = max(d[b, i, j], D_MIN)
+                        mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
+                    nx, ny = nrm[b, i, j, 0], nrm[b, i, j, 1]
+                    fpx = ptx + mag * nx
+                    fpy = pty + mag * ny
+                    proj = abs(fpx * ptx + fpy * pty) / max(ptn, 1e-9)
+                    loop_mag = mu * max(proj, loop_floor * ptn)
+                    into = (nx * ptx + ny * pty) < 0
+                    s = side[b, i, j]
+                    if d[b, i, j] < rho0 and s != 0 and into and threat[b, i, j]:
+                        lx += loop_mag * (-ny * s)
+                        ly += loop_mag * (nx * s)
+                f_push[b, i, 0] += lx
+                f_push[b, i, 1] += ly
+
+
+@njit(cache=True)
+def _obstacle_push(p, goal, gvel, d, nrm, cen, side, centers, radii, owner, f_pt, cfg, use_loop):
+    """The obstacles' push on every drone (repulsion and loop force; ``side`` updated)."""
+    bgain, rho0, mu, loop_floor = cfg[3], cfg[4], cfg[5], cfg[6]
+    ambiguity, repel_all = cfg[14], cfg[15] > 0.5
+    nb, n, m = d.shape[0], d.shape[1], d.shape[2]
+    nc = radii.shape[0]
     f_push = np.zeros((nb, n, 2))
     any_zone = False
     for b in range(nb):
@@ -262,114 +304,72 @@ def step_compiled(
             for j in range(m):
                 if d[b, i, j] < rho0:
                     any_zone = True
-    if m > 0:
-        if any_zone:
-            loop_on = use_loop and mu > 0
-            if loop_on:
-                # choose_sides: release past the hysteresis, then entries in row-major order
-                for b in range(nb):
-                    for i in range(n):
-                        for j in range(m):
-                            if d[b, i, j] > HYSTERESIS * rho0:
-                                side[b, i, j] = 0
-                sin_amb = math.sin(ambiguity)
-                for b in range(nb):
-                    for i in range(n):
-                        for j in range(m):
-                            if not (d[b, i, j] < rho0 and side[b, i, j] == 0):
-                                continue
-                            own_i, amb_i = _own_side(p, goal, gvel, cen, b, i, j, sin_amb)
-                            kept = _engaged(side, b, i, j, nc, owner)
-                            if kept != 0:
-                                side[b, i, j] = kept
-                            elif i == 0 or not amb_i:
-                                side[b, i, j] = own_i
-                            else:
-                                lead = _engaged(side, b, 0, j, nc, owner)
-                                if lead != 0:
-                                    side[b, i, j] = lead
-                                else:
-                                    own0, _ = _own_side(p, goal, gvel, cen, b, 0, j, sin_amb)
-                                    side[b, i, j] = own0
-            threat = np.ones((nb, n, m), np.bool_)
-            if not repel_all:
-                for b in range(nb):
-                    for i in range(n):
-                        for j in range(nc):
-                            if d[b, i, j] < rho0:
-                                threat[b, i, j] = _threatened(
-                                    p, goal, gvel, centers, radii, b, i, j
-                                )
-            for b in range(nb):
-                for i in range(n):
-                    fx = 0.0
-                    fy = 0.0
-                    for j in range(m):
-                        if d[b, i, j] < rho0 and threat[b, i, j]:
-                            dc = max(d[b, i, j], D_MIN)
-                            mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
-                            fx += mag * nrm[b, i, j, 0]
-                            fy += mag * nrm[b, i, j, 1]
-                    f_push[b, i, 0] += fx
-                    f_push[b, i, 1] += fy
-                    if loop_on:
-                        ptx, pty = f_pt[b, i, 0], f_pt[b, i, 1]
-                        ptn = math.sqrt(ptx * ptx + pty * pty)
-                        lx = 0.0
-                        ly = 0.0
-                        for j in range(m):
-                            mag = 0.0
-                            if d[b, i, j] < rho0 and threat[b, i, j]:
-                                dc = max(d[b, i, j], D_MIN)
-                                mag = (2.0 * bgain / rho0) * (rho0 / dc - dc / rho0)
-                            nx, ny = nrm[b, i, j, 0], nrm[b, i, j, 1]
-                            fpx = ptx + mag * nx
-                            fpy = pty + mag * ny
-                            proj = abs(fpx * ptx + fpy * pty) / max(ptn, 1e-9)
-                            loop_mag = mu * max(proj, loop_floor * ptn)
-                            into = (nx * ptx + ny * pty) < 0
-                            s = side[b, i, j]
-                            if d[b, i, j] < rho0 and s != 0 and into and threat[b, i, j]:
-                                lx += loop_mag * (-ny * s)
-                                ly += loop_mag * (nx * s)
-                        f_push[b, i, 0] += lx
-                        f_push[b, i, 1] += ly
-        else:
-            for b in range(nb):
-                for i in range(n):
-                    for j in range(m):
-                        if d[b, i, j] > HYSTERESIS * rho0:
-                            side[b, i, j] = 0
-    if n > 1 and b_sep > 0:
-        near = False
+    if m == 0:
+        return f_push
+    if not any_zone:
         for b in range(nb):
             for i in range(n):
-                for k in range(n):
-                    if i != k:
-                        rx = p[b, i, 0] - p[b, k, 0]
-                        ry = p[b, i, 1] - p[b, k, 1]
-                        if math.sqrt(rx * rx + ry * ry) < sep + sep_rho:
-                            near = True
-        if near:
-            for b in range(nb):
-                for i in range(n):
-                    sx = 0.0
-                    sy = 0.0
-                    for k in range(n):
-                        if i == k:
-                            continue
-                        rx = p[b, i, 0] - p[b, k, 0]
-                        ry = p[b, i, 1] - p[b, k, 1]
-                        dist = math.sqrt(rx * rx + ry * ry)
-                        dd = dist - sep
-                        if dd < sep_rho:
-                            dc = max(dd, D_MIN)
-                            mag = (2.0 * b_sep / sep_rho) * (sep_rho / dc - dc / sep_rho)
-                            den = max(dist, 1e-9)
-                            sx += mag * rx / den
-                            sy += mag * ry / den
-                    f_push[b, i, 0] += sx
-                    f_push[b, i, 1] += sy
+                for j in range(m):
+                    if d[b, i, j] > HYSTERESIS * rho0:
+                        side[b, i, j] = 0
+        return f_push
+    loop_on = use_loop and mu > 0
+    if loop_on:
+        _choose_sides(p, goal, gvel, d, cen, side, owner, nc, rho0, ambiguity)
+    threat = np.ones((nb, n, m), np.bool_)
+    if not repel_all:
+        for b in range(nb):
+            for i in range(n):
+                for j in range(nc):
+                    if d[b, i, j] < rho0:
+                        threat[b, i, j] = _threatened(p, goal, gvel, centers, radii, b, i, j)
+    _zone_forces(d, nrm, side, threat, f_pt, f_push, bgain, rho0, mu, loop_floor, loop_on)
+    return f_push
+
+
+@njit(cache=True)
+def _separation_push(p, f_push, sep, sep_rho, b_sep):
+    """The drones' repulsion from one another, added to ``f_push`` in place."""
+    nb, n = p.shape[0], p.shape[1]
+    if not (n > 1 and b_sep > 0):
+        return
+    near = False
+    for b in range(nb):
+        for i in range(n):
+            for k in range(n):
+                if i != k:
+                    rx = p[b, i, 0] - p[b, k, 0]
+                    ry = p[b, i, 1] - p[b, k, 1]
+                    if math.sqrt(rx * rx + ry * ry) < sep + sep_rho:
+                        near = True
+    if not near:
+        return
+    for b in range(nb):
+        for i in range(n):
+            sx = 0.0
+            sy = 0.0
+            for k in range(n):
+                if i == k:
+                    continue
+                rx = p[b, i, 0] - p[b, k, 0]
+                ry = p[b, i, 1] - p[b, k, 1]
+                dist = math.sqrt(rx * rx + ry * ry)
+                dd = dist - sep
+                if dd < sep_rho:
+                    dc = max(dd, D_MIN)
+                    mag = (2.0 * b_sep / sep_rho) * (sep_rho / dc - dc / sep_rho)
+                    den = max(dist, 1e-9)
+                    sx += mag * rx / den
+                    sy += mag * ry / den
+            f_push[b, i, 0] += sx
+            f_push[b, i, 1] += sy
+
+
+@njit(cache=True)
+def _command(gvel, f_pt, f_push, e_norm, v_lim, cfg, dt):
+    """The velocity command: feed-forward plus pull (limited to arrive) plus push, capped."""
+    gain, v_max, a_max, brake_fraction = cfg[10], cfg[11], cfg[12], cfg[13]
+    nb, n = gvel.shape[0], gvel.shape[1]
     v_cmd = np.zeros((nb, n, 2))
     for b in range(nb):
         for i in range(n):
@@ -383,7 +383,14 @@ def step_compiled(
             k = min(1.0, min(v_max, v_lim[b, i]) / max(sp, 1e-12))
             v_cmd[b, i, 0] = cx * k
             v_cmd[b, i, 1] = cy * k
-    a_brake = brake_fraction * a_max
+    return v_cmd
+
+
+@njit(cache=True)
+def _envelopes(p, d, sep, a_brake, dt):
+    """The braking envelopes of this step: per obstacle term (and its nearest-first order)
+    and per pair of drones (their indices and unit vectors)."""
+    nb, n, m = d.shape[0], d.shape[1], d.shape[2]
     allowed_o = np.zeros((nb, n, m))
     for b in range(nb):
         for i in range(n):
@@ -413,11 +420,16 @@ def step_compiled(
             u[b, q, 0] = rx / den
             u[b, q, 1] = ry / den
             allowed_p[b, q] = _envelope(dist - sep - D_STOP, a_brake, dt)
+    return allowed_o, order_o, pi, pk, u, allowed_p
+
+
+@njit(cache=True)
+def _limited(v_old, v_cmd, gvel, nrm, allowed_o, order_o, pi, pk, u, allowed_p, lim):
+    """The new velocity: the change toward the command within ``lim`` (braking across the
+    lane first), scaled back (α, three rounds) where the envelopes would push it past."""
+    nb, n, m = nrm.shape[0], nrm.shape[1], nrm.shape[2]
     use_o = m > 0
     use_p = n > 1
-    v_cmd = _constrain(v_cmd, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p)
-    v_old = v
-    lim = a_max * dt
     dv = np.zeros((nb, n, 2))
     for b in range(nb):
         for i in range(n):
@@ -460,7 +472,34 @@ def step_compiled(
         for i in range(n):
             trial[b, i, 0] = v_old[b, i, 0] + alpha[b, i] * dv[b, i, 0]
             trial[b, i, 1] = v_old[b, i, 1] + alpha[b, i] * dv[b, i, 1]
-    v_new = _constrain(trial, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p).copy()
+    return _constrain(trial, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p).copy()
+
+
+@njit(cache=True)
+def step_compiled(
+    p, v, side, goal, gvel, centers, radii, edges, owner, centroids, poly_clearance, cfg,
+    use_loop, dt, v_lim,
+):  # fmt: skip
+    """One APF step (see :func:`gcs.planning.apf.step`); ``cfg`` the float gains of
+    :func:`gcs.planning.apf_config.pack`, ``v_lim`` (B, N) each drone's own limit of its
+    commanded speed under ``v_max``. Returns (p, v, acceleration); ``side`` is updated in
+    place."""
+    a1, a2, r_p = cfg[0], cfg[1], cfg[2]
+    sep, sep_rho, b_sep, v_max, a_max = cfg[7], cfg[8], cfg[9], cfg[11], cfg[12]
+    brake_fraction = cfg[13]
+    nb, n = p.shape[0], p.shape[1]
+    d, nrm, cen = _distances(p, centers, radii, edges, owner, centroids, poly_clearance)
+    e_norm, f_pt = _attraction(p, goal, a1, a2, r_p)
+    f_push = _obstacle_push(p, goal, gvel, d, nrm, cen, side, centers, radii, owner, f_pt, cfg,
+                            use_loop)  # fmt: skip
+    _separation_push(p, f_push, sep, sep_rho, b_sep)
+    v_cmd = _command(gvel, f_pt, f_push, e_norm, v_lim, cfg, dt)
+    allowed_o, order_o, pi, pk, u, allowed_p = _envelopes(p, d, sep, brake_fraction * a_max, dt)
+    use_o, use_p = d.shape[2] > 0, n > 1
+    v_cmd = _constrain(v_cmd, nrm, allowed_o, order_o, use_o, pi, pk, u, allowed_p, use_p)
+    v_old = v
+    v_new = _limited(v_old, v_cmd, gvel, nrm, allowed_o, order_o, pi, pk, u, allowed_p,
+                     a_max * dt)  # fmt: skip
     p_new = np.zeros((nb, n, 2))
     acc = np.zeros((nb, n, 2))
     for b in range(nb):
@@ -522,248 +561,4 @@ def _own_side(p, goal, gvel, cen, b, i, j, sin_amb):
     return (1 if cross >= 0 else -1), ambiguous
 
 
-def pack(cfg) -> np.ndarray:
-    """An :class:`gcs.planning.apf.ApfConfig`'s float gains in :func:`step_circles`' order."""
-    return np.array(
-        [
-            cfg.a1, cfg.a2, cfg.formation_radius, cfg.b, cfg.rho0, cfg.mu, cfg.loop_floor,
-            cfg.separation, cfg.separation_rho, cfg.b_sep, cfg.gain, cfg.v_max, cfg.a_max,
-            cfg.brake_fraction, cfg.ambiguity, float(cfg.repel_all),
-        ],
-        float,
-    )  # fmt: skip
-
-
-__all__ = [
-    "circle_clearance",
-    "closest_pair_loop",
-    "curvature_loop",
-    "fly_windows_loop",
-    "pack",
-    "step_compiled",
-]
-
-
-@njit(cache=True)
-def _route_at(route_xy, route_tan, ds, s):
-    """``planner._route_at`` for one arc length: position and unit tangent."""
-    last = route_xy.shape[0] - 1
-    f = min(max(s / ds, 0.0), float(last))
-    i = min(int(f), last - 1)
-    w = f - i
-    x = route_xy[i, 0] * (1 - w) + route_xy[i + 1, 0] * w
-    y = route_xy[i, 1] * (1 - w) + route_xy[i + 1, 1] * w
-    tx = route_tan[i, 0] * (1 - w) + route_tan[i + 1, 0] * w
-    ty = route_tan[i, 1] * (1 - w) + route_tan[i + 1, 1] * w
-    nt = max(math.sqrt(tx * tx + ty * ty), 1e-12)
-    return x, y, tx / nt, ty / nt
-
-
-@njit(cache=True)
-def _at_grid(values, s, ds):
-    """``planner._at_grid`` for one arc length."""
-    last = len(values) - 1
-    f = min(max(s / ds, 0.0), float(last))
-    i = min(int(f), last - 1)
-    w = f - i
-    return values[i] * (1.0 - w) + values[i + 1] * w
-
-
-@njit(cache=True)
-def fly_windows_loop(
-    s0,
-    s_stop,
-    sdot0,
-    route_xy,
-    route_tan,
-    ds,
-    s_end_route,
-    v_profile,
-    slot_off,
-    next_free,
-    runout,
-    a_t,
-    max_lag,
-    free_lag,
-    conv_pos,
-    conv_vel,
-    max_steps,
-    centers,
-    radii,
-    edges,
-    owner,
-    centroids,
-    poly_clearance,
-    cfg,
-    use_loop,
-    dt,
-    v_blocked,
-):
-    """``planner.fly_windows``' loop, compiled: every window at once until each is back on
-    its slots; a drone whose slot is blocked commands no more than ``v_blocked``. Returns the
-    records (K, B[, N, 2]) of s, positions, velocities and accelerations, each window's last
-    step (−1: stuck), and the final s and positions."""
-    nb, n = len(s0), slot_off.shape[0]
-    last = route_xy.shape[0] - 1
-    m = len(radii) + len(owner)
-    s = s0.copy()
-    sdot = sdot0.copy()
-    xy = np.zeros((nb, 2))
-    tan = np.zeros((nb, 2))
-    for b in range(nb):
-        xy[b, 0], xy[b, 1], tan[b, 0], tan[b, 1] = _route_at(route_xy, route_tan, ds, s[b])
-    p = np.zeros((nb, n, 2))
-    v = np.zeros((nb, n, 2))
-    for b in range(nb):
-        for i in range(n):
-            for c in range(2):
-                p[b, i, c] = xy[b, c] + slot_off[i, c]
-                v[b, i, c] = sdot[b] * tan[b, c]
-    side = np.zeros((nb, n, m), np.int8)
-    goal_idx = np.zeros((nb, n), np.int64)
-    done_at = np.full(nb, -1, np.int64)
-    cap = 256
-    rec_s = np.zeros((cap, nb))
-    rec_p = np.zeros((cap, nb, n, 2))
-    rec_v = np.zeros((cap, nb, n, 2))
-    rec_a = np.zeros((cap, nb, n, 2))
-    goal = np.zeros((nb, n, 2))
-    gvel = np.zeros((nb, n, 2))
-    blocked = np.zeros((nb, n), np.bool_)
-    v_lim = np.full((nb, n), np.inf)
-    steps = 0
-    for k_out in range(max_steps):
-        for b in range(nb):
-            k = min(int(s[b] / ds), last)
-            for i in range(n):
-                nxt = next_free[k, i]
-                want = min(nxt + runout, last) if nxt > k else k
-                if want > goal_idx[b, i]:
-                    goal_idx[b, i] = want
-                blocked[b, i] = goal_idx[b, i] > k
-                v_lim[b, i] = v_blocked if blocked[b, i] else np.inf
-                for c in range(2):
-                    if blocked[b, i]:
-                        goal[b, i, c] = route_xy[goal_idx[b, i], c] + slot_off[i, c]
-                        gvel[b, i, c] = 0.0
-                    else:
-                        goal[b, i, c] = xy[b, c] + slot_off[i, c]
-                        gvel[b, i, c] = sdot[b] * tan[b, c]
-        p, v, acc = step_compiled(
-            p, v, side, goal, gvel, centers, radii, edges, owner, centroids,
-            poly_clearance, cfg, use_loop, dt, v_lim,
-        )  # fmt: skip
-        finished = np.zeros(nb, np.bool_)
-        for b in range(nb):
-            lag = -np.inf
-            for i in range(n):
-                if not blocked[b, i]:
-                    behind = (goal[b, i, 0] - p[b, i, 0]) * tan[b, 0] + (
-                        goal[b, i, 1] - p[b, i, 1]
-                    ) * tan[b, 1]
-                    behind += sdot[b] * dt
-                    lag = max(lag, behind)
-            g = min(max((max_lag - lag) / (max_lag - free_lag), 0.0), 1.0)
-            profile = max(_at_grid(v_profile, s[b], ds), _at_grid(v_profile, s[b] + ds, ds))
-            sd = min(max(profile * g, sdot[b] - a_t * dt), sdot[b] + a_t * dt)
-            sdot[b] = min(sd, profile)
-            s[b] = min(s[b] + sdot[b] * dt, s_end_route)
-            xy[b, 0], xy[b, 1], tan[b, 0], tan[b, 1] = _route_at(route_xy, route_tan, ds, s[b])
-            on_slot = True
-            vel_ok = True
-            for i in range(n):
-                ex = p[b, i, 0] - (xy[b, 0] + slot_off[i, 0])
-                ey = p[b, i, 1] - (xy[b, 1] + slot_off[i, 1])
-                if not ex * ex + ey * ey < conv_pos * conv_pos:
-                    on_slot = False
-                wx = v[b, i, 0] - sdot[b] * tan[b, 0]
-                wy = v[b, i, 1] - sdot[b] * tan[b, 1]
-                if not wx * wx + wy * wy < conv_vel * conv_vel:
-                    vel_ok = False
-            back = abs(sdot[b] - _at_grid(v_profile, s[b], ds)) < 1e-3
-            finished[b] = (
-                done_at[b] < 0 and s[b] >= s_stop[b] - 1e-9 and on_slot and vel_ok and back
-            )
-        if steps == cap:  # grow the records
-            cap *= 2
-            rs, rp, rv, ra = rec_s, rec_p, rec_v, rec_a
-            rec_s = np.zeros((cap, nb))
-            rec_p = np.zeros((cap, nb, n, 2))
-            rec_v = np.zeros((cap, nb, n, 2))
-            rec_a = np.zeros((cap, nb, n, 2))
-            rec_s[:steps], rec_p[:steps], rec_v[:steps], rec_a[:steps] = rs, rp, rv, ra
-        for b in range(nb):
-            rec_s[steps, b] = s[b]
-            for i in range(n):
-                for c in range(2):
-                    if finished[b]:
-                        rec_p[steps, b, i, c] = xy[b, c] + slot_off[i, c]
-                        rec_v[steps, b, i, c] = sdot[b] * tan[b, c]
-                    else:
-                        rec_p[steps, b, i, c] = p[b, i, c]
-                        rec_v[steps, b, i, c] = v[b, i, c]
-                    rec_a[steps, b, i, c] = acc[b, i, c]
-            if finished[b]:
-                done_at[b] = k_out
-        steps += 1
-        all_done = True
-        for b in range(nb):
-            if done_at[b] < 0:
-                all_done = False
-        if all_done:
-            break
-    return rec_s[:steps], rec_p[:steps], rec_v[:steps], rec_a[:steps], done_at, s, p
-
-
-@njit(cache=True)
-def circle_clearance(flat, centers, radii):
-    """``planner.obstacle_clearance`` over circles: distance of each (M, 2) point to the
-    nearest circle's edge (inf with no circles)."""
-    out = np.full(flat.shape[0], np.inf)
-    for k in range(flat.shape[0]):
-        best = np.inf
-        for j in range(centers.shape[0]):
-            d = math.hypot(flat[k, 0] - centers[j, 0], flat[k, 1] - centers[j, 1]) - radii[j]
-            best = min(best, d)
-        out[k] = best
-    return out
-
-
-@njit(cache=True)
-def closest_pair_loop(pos):
-    """``planner.closest_pair``: (distance, sample, a, b) of the closest two drones; the first
-    such pair in (sample, a, b) order, as numpy's argmin over the upper-triangle pairs."""
-    best, kb, ab, bb = np.inf, 0, 0, 0
-    n = pos.shape[1]
-    for k in range(pos.shape[0]):
-        for a in range(n):
-            for b in range(a + 1, n):
-                d = math.hypot(pos[k, a, 0] - pos[k, b, 0], pos[k, a, 1] - pos[k, b, 1])
-                if d < best:
-                    best, kb, ab, bb = d, k, a, b
-    return best, kb, ab, bb
-
-
-@njit(cache=True)
-def curvature_loop(vel, acc, moving):
-    """``planner.curvature_metrics``: max |v×a|/|v|³ over moving samples, and the mean per
-    drone sum of |Δheading| (wrapped to ±π, as ``np.unwrap``) between its moving samples."""
-    kappa, total = 0.0, 0.0
-    for i in range(vel.shape[1]):
-        prev, have = 0.0, False
-        for k in range(vel.shape[0]):
-            vx, vy = vel[k, i, 0], vel[k, i, 1]
-            speed = math.hypot(vx, vy)
-            if speed <= moving:
-                continue
-            cross = abs(vx * acc[k, i, 1] - vy * acc[k, i, 0])
-            kappa = max(kappa, cross / speed**3)
-            h = math.atan2(vy, vx)
-            if have:
-                d = h - prev
-                dd = (d + math.pi) % (2.0 * math.pi) - math.pi
-                if dd == -math.pi and d > 0:
-                    dd = math.pi
-                total += abs(dd)
-            prev, have = h, True
-    return kappa, total / vel.shape[1]
+__all__ = ["step_compiled"]

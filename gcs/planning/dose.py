@@ -11,6 +11,12 @@ deliver. The command sent to the vehicle is the fraction ``Q / Q_max`` of full f
 ``DO_SET_ACTUATOR`` carries to PX4, ``DO_SPRAYER``'s pump on ArduPilot), clamped to the range;
 below ``v_min`` the pump is off (hovering in place would soak one spot). Pure functions; the
 runtime calls them every tick with the vehicle's ground speed from telemetry.
+
+For a plan: :func:`check_dose` refuses a rate the pump cannot hold at the spray speed, and
+:func:`pump_speed_floor` is the lowest speed the plan sprays at (0.2 m/s, a drone starting or
+stopping; ``pump_min_speed`` under dose control, as the runtime keeps it). The planner's
+stages that must keep a pump running (a blocked drone's bypass, a re-fly leg's ends) fly at
+no less than ``RUN_SPEED_MARGIN`` times it (:func:`pump_run_speed`).
 """
 
 from __future__ import annotations
@@ -18,7 +24,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from gcs.planning.errors import PlanningError
+from gcs.planning.plan import PlanParams
+
 M2_PER_HA = 10_000.0
+PUMP_SPEED_FLOOR = 0.2  # m/s: no pump below it (a drone starting or stopping)
+RUN_SPEED_MARGIN = 1.2  # × the pump's speed floor: where a pump must keep running
 
 
 def flow_for(rate_l_ha: float, swath_m: float, speed_m_s: npt.ArrayLike) -> np.ndarray:
@@ -52,3 +63,39 @@ def speed_range(
     """Ground speeds [m/s] at which the pump can hold the rate: (lowest, highest)."""
     per_speed = float(flow_for(rate_l_ha, swath_m, 1.0))
     return flow_min_l_min / per_speed, flow_max_l_min / per_speed
+
+
+def pump_speed_floor(params: PlanParams) -> float:
+    """The lowest planned speed with the pump on [m/s]. Under dose control the runtime
+    switches the pump off below ``pump_min_speed`` (the nozzles cannot hold the rate there), so
+    the plan does too: its predicted coverage is what will be flown."""
+    if params.application_rate_l_ha is not None:
+        return max(PUMP_SPEED_FLOOR, params.pump_min_speed)
+    return PUMP_SPEED_FLOOR
+
+
+def pump_run_speed(params: PlanParams) -> float:
+    """The slowest a drone is planned where its pump must keep running [m/s]: a straight
+    re-fly leg's ends, and the bypass round a blocked lane (its neighbours keep spraying)."""
+    return RUN_SPEED_MARGIN * pump_speed_floor(params)
+
+
+def check_dose(params: PlanParams) -> None:
+    """A target rate the pump can hold at the spray speed, or a PlanningError saying why not."""
+    rate = params.application_rate_l_ha
+    if rate is None:
+        return
+    lo_q, hi_q = params.pump_flow_min_l_min, params.pump_flow_max_l_min
+    if lo_q >= hi_q:
+        raise PlanningError(
+            f"pump flow range {lo_q:g}–{hi_q:g} l/min is empty: the minimum must be below the "
+            "maximum"
+        )
+    need = float(flow_for(rate, params.swath, params.speed))
+    lo_v, hi_v = speed_range(rate, params.swath, lo_q, hi_q)
+    if not lo_q <= need <= hi_q:
+        raise PlanningError(
+            f"{rate:g} l/ha over a {params.swath:g} m swath at {params.speed:g} m/s needs "
+            f"{need:.2f} l/min; the pump gives {lo_q:g}–{hi_q:g} l/min, so fly between "
+            f"{lo_v:.1f} and {hi_v:.1f} m/s or change the rate"
+        )

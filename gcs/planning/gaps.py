@@ -14,11 +14,11 @@ lines the legs run on); and for each vehicle where it is (plan ENU), whether it 
 (connected, landed, not failed) and the spray it has left (tank level from telemetry minus
 ``tank_reserve_l``; unknown = enough).
 
-Legs. Exactly the planner's re-fly (``planner.refly_legs``): missed regions of at least
+Legs. Exactly the planner's re-fly (``refly_flight.refly_legs``): missed regions of at least
 ``min_area_m2`` (and ``refly.gap_legs``' mean-width rule) cut into the main passes' lane
 strips, plus contour legs round obstacles where the disc adds mostly unsprayed ground; pumps
 on where ``RUNTIME_GAIN`` (a quarter) of the disc's sprayable part is unsprayed
-(``planner.refly_flags``), well below the plan's ``REFLY_GAIN``: a plan weighs missed and
+(``refly_flight.refly_flags``), well below the plan's ``REFLY_GAIN``: a plan weighs missed and
 over-sprayed ground the same, but a re-fly runs because the operator set a missed target, and
 a gap at a lane's end or beside a detour is mostly ringed by sprayed ground. The service
 halves it each round (``gain``): what one round judged not worth a disc, the next sprays; and
@@ -32,7 +32,7 @@ is left and named. Each drone flies its legs in greedy nearest-endpoint order fr
 endpoint nearest to where it stands; straight or A* transits between them keep the
 clearance plus ``REFLY_TRANSIT_MARGIN`` (the legs end outside the APF's zone, where the main
 passes' APF would leave them as they are). The drones' starts are staggered
-(``planner._place``) so every pair keeps the separation, and the result is checked for
+(``refly_flight.place``) so every pair keeps the separation, and the result is checked for
 clearance and separation like any plan; if that fails, one drone flies every leg; if that
 fails too, there is no re-fly. A vehicle whose pump would never come on (an earlier leg sprays
 what its legs were cut for) does not fly.
@@ -55,28 +55,28 @@ from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.geo import LocalFrame
 from gcs.planning import refly
 from gcs.planning.astar import NoPathError
+from gcs.planning.document import drone_plans
+from gcs.planning.dose import pump_speed_floor
 from gcs.planning.field import Field
-from gcs.planning.plan import Plan, PlanMetrics
-from gcs.planning.planner import (
+from gcs.planning.plan import Plan, PlanMetrics, effective_apf
+from gcs.planning.plan_metrics import (
     LAND_SPEED,
-    REFLY_MAX_DELAY_S,
-    REFLY_RESOLUTION,
     TAKEOFF_SPEED,
-    _place,
     closest_pair,
     curvature_metrics,
-    drone_plans,
-    drop_short_runs,
-    effective_apf,
+    obstacle_clearance,
+)
+from gcs.planning.pump import drop_short_runs, sprayable_region
+from gcs.planning.refly_flight import (
+    REFLY_MAX_DELAY_S,
+    REFLY_RESOLUTION,
     fly_refly,
     lane_lines,
-    obstacle_clearance,
-    pump_speed_floor,
+    place,
     refly_flags,
     refly_legs,
     refly_run_in,
     refly_transits,
-    sprayable_region,
 )
 
 RUNTIME_GAIN = 0.25  # pump on along a re-fly leg where this share of the disc is unsprayed
@@ -308,7 +308,7 @@ def plan_gap_refly(
             ]
         except NoPathError:
             continue
-        placed = _place(ext, begin, sep_need + 0.1, round(REFLY_MAX_DELAY_S / params.dt))
+        placed = place(ext, begin, sep_need + 0.1, round(REFLY_MAX_DELAY_S / params.dt))
         if placed is None:
             continue
         delay, extra = placed

@@ -35,6 +35,12 @@ Method (all in a frame rotated so that lanes run along ``+x'``):
 With no headland the turns lie beyond the lane ends, outside the field by up to ``B/2`` (the
 geofence must allow it). The headland strip (``headland > 0``) is left unsprayed by the
 lanes and reported as ``headland_area``.
+
+The band for a plan (:func:`plan_band`): lines one swath apart, or with ``swath_overlap_m`` > 0
+spaced evenly across the field so that neighbours overlap by at least that and the outer swaths
+hang half of it past the edges (:func:`fitted_spacing`). A line the flush band shares with the
+previous one is stale up to half the overlap into the fresh strip (it still overlaps only by
+design).
 """
 
 from __future__ import annotations
@@ -47,7 +53,10 @@ import shapely
 from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon
 
-from gcs.planning.field import FieldError
+from gcs.planning.errors import PlanningError
+from gcs.planning.field import Field, FieldError
+from gcs.planning.formation import band_width, formation_offsets, swath_width
+from gcs.planning.plan import PlanParams
 
 
 @dataclass(frozen=True)
@@ -344,3 +353,48 @@ def _order_cells(
         out.append(flown)
         remaining.remove(cid)
     return out
+
+
+@dataclass(frozen=True)
+class Band:
+    """The lanes stage's output: the formation's lanes and where each drone sits in the band."""
+
+    lanes: LanePlan
+    offsets: np.ndarray  # (N, 2) lane frame (along, left) of each drone's slot
+    spacing: float  # m between neighbouring drones' lines
+    slot_off: np.ndarray  # (N, 2) the same offsets in ENU
+
+    @property
+    def lateral(self) -> np.ndarray:
+        """(N,) each drone's line, left of the band centre [m]."""
+        return self.offsets[:, 1]
+
+
+def plan_band(field: Field, params: PlanParams) -> Band:
+    """The lanes stage: line spacing (fitted to a swath overlap), formation offsets, lanes."""
+    swath = swath_width(params.spray_radius)
+    heading = None if params.lane_heading_deg is None else math.radians(params.lane_heading_deg)
+    spacing, inset = swath, 0.0
+    if params.swath_overlap_m > 0:
+        if params.swath_overlap_m >= 0.5 * swath:
+            raise PlanningError(
+                f"a swath overlap of {params.swath_overlap_m:g} m is half or more of the "
+                f"{swath:g} m swath: every strip would be sprayed twice"
+            )
+        height = field_height(field.boundary, heading, params.headland)
+        spacing, inset = fitted_spacing(height, swath, params.swath_overlap_m)
+    offsets = formation_offsets(params.drones, spacing)
+    lanes = plan_lanes(
+        field.boundary,
+        band_width(params.drones, spacing),
+        heading,
+        params.headland,
+        line_offsets=offsets[:, 1],
+        inset=inset,
+    )
+    if not lanes.lanes:
+        raise PlanningError("the field yields no lanes for this formation")
+    c, s = math.cos(lanes.heading), math.sin(lanes.heading)
+    fwd, left = np.array([c, s]), np.array([-s, c])
+    slot_off = offsets[:, 0:1] * fwd + offsets[:, 1:2] * left  # (N, 2) ENU
+    return Band(lanes=lanes, offsets=offsets, spacing=spacing, slot_off=slot_off)

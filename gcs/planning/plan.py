@@ -291,3 +291,18 @@ class Plan(BaseModel):
     def trajectories(self) -> list[Trajectory]:
         """Every drone's trajectory, in drone order (index 0 is the leader)."""
         return [d.trajectory() for d in self.drones]
+
+
+# The paper's simulation values (its Table 1: ρ0 = 0.5 m, R_p = 15 m); everything else keeps
+# our defaults. The paper's drones are points: its preset gets a clearance of 0.3 m only (not
+# in the paper), so that the comparison stays about ρ0 and not about the drone's size.
+PAPER_APF = {"rho0": 0.5, "formation_radius": 15.0, "clearance": 0.3}
+# The bypass speed (``ApfParams.bypass_radius``) stays on under the preset, as the braking
+# envelope does: both are ours, about flying the paths, not the paper's field.
+
+
+def effective_apf(params: PlanParams) -> ApfParams:
+    """The APF gains in force: the preset's values over the given ones."""
+    if params.apf_preset == "paper":
+        return params.apf.model_copy(update=PAPER_APF)
+    return params.apf

@@ -135,7 +135,7 @@ def test_compiled_flight_metrics_are_the_numpy_ones() -> None:
     """Clearance to circles (and a building), the closest pair, curvature and heading change:
     compiled and numpy agree, also on a tie and on drones that stop and turn back."""
     from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
-    from gcs.planning.planner import closest_pair, curvature_metrics, obstacle_clearance
+    from gcs.planning.plan_metrics import closest_pair, curvature_metrics, obstacle_clearance
 
     rng = np.random.default_rng(11)
     pos = rng.uniform(0, 40, (300, 4, 2))
@@ -175,9 +175,10 @@ def test_compiled_flight_metrics_are_the_numpy_ones() -> None:
 def test_a_stuck_formation_is_named_the_same_either_way() -> None:
     from shapely.geometry import box
 
+    from gcs.planning.errors import PlanningError
     from gcs.planning.field import CircleObstacle, Field
     from gcs.planning.plan import PlanParams
-    from gcs.planning.planner import PlanningError, plan_field
+    from gcs.planning.planner import plan_field
 
     tree = CircleObstacle((75.0, 7.5), 3.0, 8.0, "tree")  # dead on the leader's line
     field = Field(boundary=box(0, 0, 150, 30), obstacles=(tree,), origin=(8.5, 47.4))

@@ -14,7 +14,8 @@ from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import drift
 from gcs.planning.field import FieldError, field_from_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import plan_field, predict_coverage
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
 
 LOCAL = {"origin": {"lon": 8.5, "lat": 47.3}, "exterior": [[0, 0], [60, 0], [60, 40], [0, 40]]}
 STREAM = {"name": "stream", "line": [[0, 40], [60, 40]], "buffer_m": 6.0}  # north boundary

@@ -24,7 +24,8 @@ from gcs.planning.gaps import (
     round_gains,
 )
 from gcs.planning.plan import PlanParams
-from gcs.planning.planner import obstacle_clearance, plan_field
+from gcs.planning.plan_metrics import obstacle_clearance
+from gcs.planning.planner import plan_field
 
 TREE = {"kind": "tree", "center": [30.0, 20.0], "radius": 2.0, "height": 8}
 

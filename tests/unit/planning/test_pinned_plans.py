@@ -18,7 +18,8 @@ import pytest
 
 from gcs.planning.field import load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import plan_field, predict_coverage
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 GOLDEN = Path(__file__).with_name("pinned_plans.json")

@@ -12,18 +12,15 @@ from shapely import affinity
 from shapely.geometry import MultiPolygon, Polygon, box
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
-from gcs.planning import planner as planner_module
+from gcs.planning import flight as planner_module
 from gcs.planning.apf import ApfConfig, Obstacles
+from gcs.planning.errors import PlanningError
 from gcs.planning.field import CircleObstacle, Field, PolygonObstacle, load_field_spec
-from gcs.planning.plan import ApfParams, Plan, PlanParams
-from gcs.planning.planner import (
-    ON_EDGE,
-    PlanningError,
-    effective_apf,
-    plan_field,
-    predict_coverage,
-    sprayable_region,
-)
+from gcs.planning.plan import ApfParams, Plan, PlanParams, effective_apf
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
+from gcs.planning.pump import ON_EDGE, sprayable_region
+from gcs.planning.route import resample_route
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 
@@ -346,7 +343,7 @@ def test_a_stretch_needing_more_than_a_max_is_flown_again_slower(monkeypatch) ->
     """The mechanism on its own: a flight that needs 5 m/s² wherever the reference passes
     s = 50 m faster than 2 m/s is flown again with the speed capped there (0.6 × 5 = 3 m/s,
     then 1.8 m/s), and only there."""
-    route = planner_module.resample_route(np.array([[0.0, 0.0], [200.0, 0.0]]), np.zeros(2))
+    route = resample_route(np.array([[0.0, 0.0], [200.0, 0.0]]), np.zeros(2))
     params = PlanParams(drones=1)
     profiles = []
 

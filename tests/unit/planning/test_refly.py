@@ -12,7 +12,7 @@ from shapely.geometry import Point, box
 from gcs.coverage.raster import CoverageGrid
 from gcs.planning import refly
 from gcs.planning.astar import NoPathError
-from gcs.planning.planner import _place
+from gcs.planning.refly_flight import place as _place
 
 
 def _grid_with_gap(gap: shapely.Geometry) -> tuple[CoverageGrid, np.ndarray]:

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
+from gcs.planning.errors import PlanningError
 from gcs.planning.field import Field
 from gcs.planning.plan import PlanParams
-from gcs.planning.planner import PlanningError, plan_field
+from gcs.planning.planner import plan_field
 from gcs.planning.sorties import flow_along, litres_along, plan_sorties
 
 FIELD = Field(boundary=box(0, 0, 80, 45), origin=(8.5, 47.4))
