@@ -307,6 +307,52 @@ def choose_sides(
             state.side[b, i, j] = own[b, 0, j]  # the side the leader's geometry gives
 
 
+def _obstacle_push(
+    state: ApfState,
+    goal: np.ndarray,
+    goal_velocity: np.ndarray,
+    obstacles: Obstacles,
+    cfg: ApfConfig,
+    f_pt: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The obstacles' push on every drone (repulsion and loop force; circulation sides
+    chosen or released on ``state``), and the surface distances and normals (None without
+    obstacles)."""
+    p = state.p
+    f_push = np.zeros_like(p)  # everything but the attraction
+    d = nrm = None
+    if obstacles.count:
+        d, nrm, centre = obstacles.distances(p)  # (B, N, M), (B, N, M, 2)
+        in_zone = d < cfg.rho0
+        if in_zone.any():
+            mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
+            threat = None
+            if not cfg.repel_all:
+                threat = obstacles.threatened(p, goal, goal_velocity)
+                mag = np.where(threat, mag, 0.0)
+            f_po = mag[..., None] * nrm
+            f_push = f_push + f_po.sum(axis=2)
+            if cfg.use_loop and cfg.mu > 0:
+                choose_sides(state, d, centre, goal, goal_velocity, cfg, obstacles.term_obstacle)
+                f_pt_norm = np.sqrt((f_pt * f_pt).sum(axis=-1))[..., None]  # (B, N, 1)
+                f_p = f_pt[:, :, None, :] + f_po
+                proj = np.abs((f_p * f_pt[:, :, None, :]).sum(axis=-1)) / np.maximum(
+                    f_pt_norm, 1e-9
+                )
+                loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm)
+                # Only while the attraction points into the obstacle: once past it the drone
+                # is released to its goal instead of being carried round a second time.
+                into = (nrm * f_pt[:, :, None, :]).sum(axis=-1) < 0
+                active = in_zone & (state.side != 0) & into
+                if threat is not None:
+                    active &= threat
+                tangent = perp(nrm) * state.side[..., None]
+                f_push = f_push + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(2)
+        else:
+            state.side[d > HYSTERESIS * cfg.rho0] = 0
+    return f_push, d, nrm
+
+
 def step(
     state: ApfState,
     goal: np.ndarray,
@@ -343,37 +389,7 @@ def step(
     e = goal - p
     e_norm = np.sqrt((e * e).sum(axis=-1))[..., None]
     f_pt = np.where(e_norm < cfg.formation_radius, cfg.a1, cfg.a2) * e
-    f_push = np.zeros_like(p)  # everything but the attraction
-    d = nrm = None
-    if obstacles.count:
-        d, nrm, centre = obstacles.distances(p)  # (B, N, M), (B, N, M, 2)
-        in_zone = d < cfg.rho0
-        if in_zone.any():
-            mag = repulsion_magnitude(d, cfg.rho0, cfg.b)
-            threat = None
-            if not cfg.repel_all:
-                threat = obstacles.threatened(p, goal, goal_velocity)
-                mag = np.where(threat, mag, 0.0)
-            f_po = mag[..., None] * nrm
-            f_push = f_push + f_po.sum(axis=2)
-            if cfg.use_loop and cfg.mu > 0:
-                choose_sides(state, d, centre, goal, goal_velocity, cfg, obstacles.term_obstacle)
-                f_pt_norm = np.sqrt((f_pt * f_pt).sum(axis=-1))[..., None]  # (B, N, 1)
-                f_p = f_pt[:, :, None, :] + f_po
-                proj = np.abs((f_p * f_pt[:, :, None, :]).sum(axis=-1)) / np.maximum(
-                    f_pt_norm, 1e-9
-                )
-                loop_mag = cfg.mu * np.maximum(proj, cfg.loop_floor * f_pt_norm)
-                # Only while the attraction points into the obstacle: once past it the drone
-                # is released to its goal instead of being carried round a second time.
-                into = (nrm * f_pt[:, :, None, :]).sum(axis=-1) < 0
-                active = in_zone & (state.side != 0) & into
-                if threat is not None:
-                    active &= threat
-                tangent = perp(nrm) * state.side[..., None]
-                f_push = f_push + (np.where(active, loop_mag, 0.0)[..., None] * tangent).sum(2)
-        else:
-            state.side[d > HYSTERESIS * cfg.rho0] = 0
+    f_push, d, nrm = _obstacle_push(state, goal, goal_velocity, obstacles, cfg, f_pt)
     n = p.shape[1]
     if n > 1 and cfg.b_sep > 0:
         rel = p[:, :, None, :] - p[:, None, :, :]  # (B, N, N, 2)

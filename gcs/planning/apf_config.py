@@ -27,7 +27,7 @@ class ApfConfig:
 
     The defaults are the planner's (``gcs.planning.plan.ApfParams``), so that what the tests
     fly is what plans fly; but ``bypass_speed``, which the planner derives from its
-    parameters (``planner.bypass_speed``), is off by default.
+    parameters (``flight.bypass_speed``), is off by default.
     """
 
     a1: float = 2.0
@@ -47,7 +47,7 @@ class ApfConfig:
     ambiguity: float = 0.02  # rad
     use_loop: bool = True
     repel_all: bool = False  # the paper's reading: every drone in a zone is repelled
-    bypass_speed: float = float("inf")  # m/s: a blocked drone's limit (planner.fly_windows)
+    bypass_speed: float = float("inf")  # m/s: a blocked drone's limit (windows.fly_windows)
 
 
 def pack(cfg: ApfConfig) -> np.ndarray:

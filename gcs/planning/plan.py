@@ -246,7 +246,7 @@ class PlanMetrics(BaseModel):
     )
     refill_stops: int = Field(0, description="planned breaks to refill, all drones")
     predicted_missed_pct: float | None = Field(
-        None, description="sprayable area no pass covers, % (see planner.predict_coverage)"
+        None, description="sprayable area no pass covers, % (see plan_metrics.predict_coverage)"
     )
     predicted_over_sprayed_pct: float | None = Field(
         None, description="sprayable area two or more passes cover, %"
