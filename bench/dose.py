@@ -43,7 +43,8 @@ import tracking  # bench/tracking.py: the same air and controller configs
 from gcs.control.closed_loop import simulate
 from gcs.coverage.live import LiveCoverage
 from gcs.planning import dose
-from gcs.planning.field import Field, load_field_spec
+from gcs.planning.field import Field
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.gaps import FleetState, plan_gap_refly_round
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.planner import plan_field

@@ -22,7 +22,8 @@ import numpy as np
 
 from gcs.planning.astar import OccupancyGrid, astar_waypoints
 from gcs.planning.errors import PlanningError
-from gcs.planning.field import Field, PolygonObstacle, load_field_spec
+from gcs.planning.field import Field, PolygonObstacle
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.formation import band_width, formation_offsets, swath_width
 from gcs.planning.lanes import plan_lanes
 from gcs.planning.metrics import max_curvature, path_length, total_heading_change

@@ -37,7 +37,8 @@ from plan import astar_plan  # bench/plan.py: the same A* baseline
 from shapely.geometry import box
 
 from gcs.planning.errors import PlanningError
-from gcs.planning.field import CircleObstacle, Field, load_field_spec
+from gcs.planning.field import CircleObstacle, Field
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import PlanParams
 from gcs.planning.planner import plan_field
 

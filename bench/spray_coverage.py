@@ -68,7 +68,8 @@ from gcs.control.model import VehicleParams
 from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission import MissionConfig, MissionRuntime, Phase
-from gcs.planning.field import Field, load_field_spec
+from gcs.planning.field import Field
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field

@@ -65,7 +65,7 @@ def load_trajectories(plan: str | None, rederive: bool = False) -> tuple[list[Tr
         p = Plan.model_validate_json(Path(plan).read_text())
         what = f"plan {plan} ({len(p.drones)} drones)"
     else:
-        from gcs.planning.field import load_field_spec
+        from gcs.planning.field_spec import load_field_spec
         from gcs.planning.plan import PlanParams
         from gcs.planning.planner import plan_field
 

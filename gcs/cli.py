@@ -11,7 +11,8 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from gcs.planning.errors import PlanningError
-from gcs.planning.field import FieldError, load_field_spec
+from gcs.planning.field import FieldError
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field

@@ -63,7 +63,8 @@ from gcs.geo import LocalFrame
 from gcs.mission.export import qgc_plan, qgc_wpl
 from gcs.mission.service import MissionService, ServiceError
 from gcs.planning.errors import PlanningError
-from gcs.planning.field import Field, FieldError, field_from_spec
+from gcs.planning.field import Field, FieldError
+from gcs.planning.field_spec import field_from_spec
 from gcs.planning.kml import field_from_kml, kml_to_geojson
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage

@@ -1,7 +1,7 @@
 """A field boundary from KML (Google Earth, QGIS, most farm-management tools) as GeoJSON.
 
 :func:`kml_to_geojson` turns a KML document (or a KMZ archive) into a GeoJSON Feature that
-:func:`gcs.planning.field.field_from_spec` accepts; :func:`field_from_kml` does both and names
+:func:`gcs.planning.field_spec.field_from_spec` accepts; :func:`field_from_kml` does both and names
 the KML place of any error the field parser finds.
 
 Format and choices.
@@ -39,7 +39,8 @@ from xml.etree.ElementTree import Element, ParseError
 import defusedxml
 import defusedxml.ElementTree as DefusedET
 
-from gcs.planning.field import Field, FieldError, field_from_spec
+from gcs.planning.field import Field, FieldError
+from gcs.planning.field_spec import field_from_spec
 
 MAX_KML_BYTES = 10_000_000
 """Largest KML document (or KMZ entry, uncompressed) accepted: 10 MB."""

@@ -549,7 +549,7 @@ class RecordingLink(FakeLink):
 
 
 def test_the_pump_is_off_in_the_buffer_of_an_edge_the_wind_turned_toward() -> None:
-    from gcs.planning.field import field_from_spec
+    from gcs.planning.field_spec import field_from_spec
 
     fld = field_from_spec(
         {

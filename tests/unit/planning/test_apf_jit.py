@@ -111,7 +111,7 @@ def test_compiled_plans_are_the_numpy_plans(name: str) -> None:
     what the numpy loop and step plan (many_obstacles has a building: polygon edges)."""
     from pathlib import Path
 
-    from gcs.planning.field import load_field_spec
+    from gcs.planning.field_spec import load_field_spec
     from gcs.planning.plan import PlanParams
     from gcs.planning.planner import plan_field
 

@@ -12,7 +12,8 @@ from shapely.geometry import box
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import drift
-from gcs.planning.field import FieldError, field_from_spec
+from gcs.planning.field import FieldError
+from gcs.planning.field_spec import field_from_spec
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field

@@ -20,11 +20,9 @@ from gcs.planning.field import (
     CircleObstacle,
     Field,
     FieldError,
-    FieldSpec,
     PolygonObstacle,
-    field_from_spec,
-    load_field_spec,
 )
+from gcs.planning.field_spec import FieldSpec, field_from_spec, load_field_spec
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 ORIGIN = {"lon": 114.65, "lat": 33.62}

@@ -11,7 +11,7 @@ from shapely.geometry import Polygon
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import refly
-from gcs.planning.field import field_from_spec
+from gcs.planning.field_spec import field_from_spec
 from gcs.planning.gaps import (
     MIN_RUNTIME_GAIN,
     RUNTIME_GAIN,

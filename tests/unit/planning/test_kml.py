@@ -11,7 +11,8 @@ import pytest
 import shapely
 from shapely.geometry import LinearRing, shape
 
-from gcs.planning.field import FieldError, field_from_spec
+from gcs.planning.field import FieldError
+from gcs.planning.field_spec import field_from_spec
 from gcs.planning.kml import MAX_KML_BYTES, field_from_kml, kml_to_geojson
 
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"

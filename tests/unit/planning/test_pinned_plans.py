@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from gcs.planning.field import load_field_spec
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field

@@ -15,7 +15,8 @@ from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import flight as planner_module
 from gcs.planning.apf import ApfConfig, Obstacles
 from gcs.planning.errors import PlanningError
-from gcs.planning.field import CircleObstacle, Field, PolygonObstacle, load_field_spec
+from gcs.planning.field import CircleObstacle, Field, PolygonObstacle
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import ApfParams, Plan, PlanParams, effective_apf
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field
