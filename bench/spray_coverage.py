@@ -68,9 +68,11 @@ from gcs.control.model import VehicleParams
 from gcs.coverage.live import LiveCoverage
 from gcs.geo import LocalFrame
 from gcs.mission import MissionConfig, MissionRuntime, Phase
-from gcs.planning.field import Field, load_field_spec
+from gcs.planning.field import Field
+from gcs.planning.field_spec import load_field_spec
 from gcs.planning.plan import Plan, PlanParams
-from gcs.planning.planner import plan_field, predict_coverage
+from gcs.planning.plan_metrics import predict_coverage
+from gcs.planning.planner import plan_field
 from gcs.sim.control import ControlClient
 from gcs.sim.ports import find_free_base
 from gcs.sim.process import SimProcess

@@ -11,7 +11,7 @@ from shapely.geometry import Polygon
 
 from gcs.coverage.raster import CoverageGrid, figures, passes_per_cell
 from gcs.planning import refly
-from gcs.planning.field import field_from_spec
+from gcs.planning.field_spec import field_from_spec
 from gcs.planning.gaps import (
     MIN_RUNTIME_GAIN,
     RUNTIME_GAIN,
@@ -24,7 +24,8 @@ from gcs.planning.gaps import (
     round_gains,
 )
 from gcs.planning.plan import PlanParams
-from gcs.planning.planner import obstacle_clearance, plan_field
+from gcs.planning.plan_metrics import obstacle_clearance
+from gcs.planning.planner import plan_field
 
 TREE = {"kind": "tree", "center": [30.0, 20.0], "radius": 2.0, "height": 8}
 
