@@ -76,7 +76,8 @@ class RemoteFleet:
         args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
                 "--local-base-port", "0", "--speedup", repr(cfg.speedup), "--boot", "fast",
                 "--control-port", "0", "--home", f"{cfg.home_lat!r},{cfg.home_lon!r}",
-                "--spacing", repr(cfg.spacing)] + (["--report-tank"] if cfg.report_tank else [])  # fmt: skip
+                "--spacing", repr(cfg.spacing)]  # fmt: skip
+        args += ["--report-tank"] if cfg.report_tank else []
         self.sim = SimProcess(args)
         self._control: Any = None
         self.endpoints: list[SimpleNamespace] = []
