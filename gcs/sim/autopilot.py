@@ -42,7 +42,8 @@ body rates, thrust 0..1). Any setpoint refreshes the offboard signal; OFFBOARD c
 (and armed in) only while the last setpoint is younger than COM_OF_LOSS_T.
 
 Failsafes (PX4's framework, simplified): offboard loss (COM_OF_LOSS_T, action COM_OBL_RC_ACT:
-position/altitude/stabilised fall back to Return without manual control), GCS-link loss (no
+position/altitude/stabilised cannot run without manual control and end in Land, as PX4
+v1.16 SITL does), GCS-link loss (no
 GCS heartbeat for COM_DL_LOSS_T, action NAV_DLL_ACT; not while landing or disarmed, exceptions
 COM_DLL_EXCEPT), manual-control loss in POSCTL (NAV_RCL_ACT), geofence breach (GF_ACTION),
 battery (COM_LOW_BAT_ACT at the critical/emergency levels), position loss (Descend). The
@@ -1369,8 +1370,12 @@ class Autopilot:
         if um == NavState.OFFBOARD and not self.offboard_signal(now):
             act = p.int("COM_OBL_RC_ACT")
             if act in (0, 1, 2):
-                fallback = NavState.POSCTL if self.manual_signal(now) else NavState.AUTO_RTL
-                action = ACT_HOLD if fallback == NavState.POSCTL else ACT_RTL
+                # PX4 v1.16: a manual mode without manual control cannot run, and its
+                # fallbacks end in Land where the vehicle is (seen on SITL: it landed in the
+                # crop), not in Return
+                manual = self.manual_signal(now)
+                fallback = NavState.POSCTL if manual else NavState.AUTO_LAND
+                action = ACT_HOLD if manual else ACT_LAND
             else:
                 action, fallback = {
                     3: (ACT_RTL, NavState.AUTO_RTL),

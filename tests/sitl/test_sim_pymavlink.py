@@ -17,6 +17,7 @@ M = mavlink
 NAN = float("nan")
 HOLD = (4, 3)
 RTL = (4, 5)
+LAND = (4, 6)
 
 
 def _rate(link, mtype: str, seconds: float) -> float:
@@ -251,10 +252,17 @@ def _stream_position(link, ned, stop, mask=0b0000_1111_1111_1000):
     return th
 
 
-def test_offboard_needs_a_live_stream_then_loss_fails_safe(flying):
+@pytest.mark.parametrize(
+    ("obl_rc_act", "then"),
+    # 0 (PX4's default, position mode) cannot run without manual control: PX4 v1.16 SITL
+    # landed where it was; 3 returns (what the service sets)
+    [(0, LAND), (3, RTL)],
+)
+def test_offboard_needs_a_live_stream_then_loss_fails_safe(flying, obl_rc_act, then):
     fleet, link = flying(5.0)
     link.param_set("COM_FAIL_ACT_T", 1.0)
     link.param_set("COM_OF_LOSS_T", 1.0)  # PX4's default
+    link.param_set("COM_OBL_RC_ACT", obl_rc_act, M.MAV_PARAM_TYPE_INT32)
     # no setpoint yet: refused
     assert link.set_mode(6).result == M.MAV_RESULT_TEMPORARILY_REJECTED
     # a single, stale setpoint: refused
@@ -280,7 +288,7 @@ def test_offboard_needs_a_live_stream_then_loss_fails_safe(flying):
     mark = link.mark()
     link.wait_mode(*HOLD, timeout=3)
     link.wait("STATUSTEXT", lambda m: "no offboard signal" in m.text, since=mark)
-    link.wait_mode(*RTL, timeout=4)
+    link.wait_mode(*then, timeout=4)
     # COM_OF_LOSS_T (1 s) until the loss is declared, then COM_FAIL_ACT_T (1 s) of Hold.
     assert time.monotonic() - lost >= 1.8, "Hold for COM_FAIL_ACT_T first"
     assert link.latest["HEARTBEAT"].system_status in (M.MAV_STATE_ACTIVE, M.MAV_STATE_CRITICAL)
