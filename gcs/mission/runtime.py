@@ -155,6 +155,9 @@ SORTIE_DONE = "sortie done:"  # breakpoint reason of a planned break (gcs.planni
 PUMP_STEP = 0.03  # a flow change of this fraction of full flow is sent (dose control)
 PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehicle
 TANK_REPORT_WAIT_S = 3.0  # wall s the preflight waits for a level before asking for a fill
+# wall s a resume's preflight waits for the autopilot's pre-arm checks alone: PX4 v1.16 SITL
+# still said "not armable" 1 s after its landing's disarm (the checks run again once disarmed)
+ARMABLE_SETTLE_S = 5.0
 WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
 GUARD_BRAKE_M_S2 = 2.5  # what the proximity guard counts on Hold to brake at (PX4: 3 m/s²)
 RTL_OBSTACLE_MARGIN_M = 3.0  # m: the lowest return altitude above the tallest obstacle
@@ -290,6 +293,7 @@ class MissionRuntime:
         self.transitions: list[Transition] = []
         self.breakpoints: list[Breakpoint] = []
         self.open_breakpoint: dict[int, Breakpoint] = {}
+        self._resuming: dict[int, Breakpoint] = {}  # resumed, not yet armed
         self.events: list[tuple[float, int | None, str]] = []
         self.stats = StreamStats()
         self.finished = False
@@ -485,13 +489,24 @@ class MissionRuntime:
     ) -> None:
         for i in vehicles:
             self._move(i, Phase.PREFLIGHT, "mission started")
+        for i in vehicles:
+            s = self.links[i].state()
+            if not s.armed and s.mode == Mode.OFFBOARD:
+                # PX4 v1.16 left a vehicle its return had landed disarmed in OFFBOARD (the
+                # mode it was in when sent home), where it will not arm without a stream
+                # ("Resolve system health failures first"): Hold first
+                await self.links[i].set_mode(Mode.HOLD)
         self._prepare_tanks(vehicles)
         loop = asyncio.get_running_loop()
         deadline = loop.time() + (self.cfg.preflight_timeout_s if wait_s is None else wait_s)
+        settled = max(deadline, loop.time() + ARMABLE_SETTLE_S)
         reports_due = loop.time() + TANK_REPORT_WAIT_S  # a tank that reports has by then
         while (
             (failures := self.preflight_failures(vehicles))
-            and loop.time() < deadline
+            and (
+                loop.time() < deadline
+                or (loop.time() < settled and all(f.check == "armable" for f in failures))
+            )
             and not (loop.time() > reports_due and self._only_fills_missing(failures))
         ):
             await asyncio.sleep(0.2)
@@ -571,9 +586,10 @@ class MissionRuntime:
             if self.runs[i].phase != Phase.TAKEOFF:
                 return
             if loop.time() > deadline:
-                self._fail(i, f"arming refused: {link.last_error}")
+                self._arming_refused(i)
                 return
             await asyncio.sleep(0.3)
+        self._resuming.pop(i, None)
         if self.runs[i].phase != Phase.TAKEOFF:  # aborted while arming: stay on the ground
             await link.disarm()
             return
@@ -594,6 +610,24 @@ class MissionRuntime:
         self._transit_from[i] = np.array([s.enu[0], s.enu[1], alt])
         if self.runs[i].phase == Phase.TAKEOFF:  # not aborted / sent home meanwhile
             self._move(i, Phase.TRANSIT, f"airborne at {s.alt_rel:.1f} m")
+
+    def _arming_refused(self, i: int) -> None:
+        """The autopilot would not arm vehicle i within the take-off's time. A resumed
+        vehicle never left the ground: it is landed again with its breakpoint open, to be
+        resumed once the autopilot is armable (PX4 SITL refused re-arming for minutes after
+        committing an in-flight IMU calibration on its landing); at a mission's start it fails."""
+        link, bp = self.links[i], self._resuming.pop(i, None)
+        s = link.state()
+        if bp is None or s.armed or s.in_air:
+            self._fail(i, f"arming refused: {link.last_error}")
+            return
+        self.open_breakpoint[i] = bp
+        self._move(
+            i,
+            Phase.LANDED,
+            f"arming refused: {link.last_error}; on the ground, its breakpoint "
+            f"τ = {bp.mission_time:.2f} s stays open: resume it once the autopilot is armable",
+        )
 
     async def _launch(self, cohort: Cohort) -> None:
         """Take-off of a cohort (staggered, the highest altitude layer first: a vehicle
@@ -1542,6 +1576,7 @@ class MissionRuntime:
         # an operator's request is answered at once: checks that fail now are said now
         await self._preflight([i], on_fail=Phase.LANDED, wait_s=None if wait_launch else 1.0)
         del self.open_breakpoint[i]
+        self._resuming[i] = bp  # until it is armed (a refused arming re-opens it)
         self.start_tau[i] = bp.mission_time
         self.delta[i] = np.nan
         self._set_start(i, bp.mission_time)

@@ -35,7 +35,8 @@ ALLOWED: dict[Phase, frozenset[Phase]] = {
     Phase.PLANNED: frozenset({Phase.PREFLIGHT, Phase.ABORTED, Phase.FAILED}),
     # → landed: a resume after refill refused at preflight (the breakpoint stays open)
     Phase.PREFLIGHT: frozenset({Phase.TAKEOFF, Phase.LANDED, Phase.ABORTED, Phase.FAILED}),
-    Phase.TAKEOFF: frozenset({Phase.TRANSIT, *_ANY_LIVE}),
+    # → landed: a resumed vehicle the autopilot would not arm (its breakpoint stays open)
+    Phase.TAKEOFF: frozenset({Phase.TRANSIT, Phase.LANDED, *_ANY_LIVE}),
     Phase.TRANSIT: frozenset({Phase.SPRAYING, *_ANY_LIVE}),
     Phase.SPRAYING: frozenset({Phase.TRANSIT, *_ANY_LIVE}),
     Phase.RETURNING: frozenset({Phase.LANDED, Phase.ABORTED, Phase.FAILED}),

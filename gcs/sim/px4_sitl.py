@@ -215,7 +215,8 @@ class Px4Sitl:
                 text=True,
                 timeout=60,
             )
-            self.pids = [int(p) for p in (self.run_dir / "pids").read_text().split()]
+            pids = self.run_dir / "pids"  # what start.sh did start, even when it then failed
+            self.pids = [int(p) for p in pids.read_text().split()] if pids.is_file() else []
             if r.returncode != 0:
                 raise RuntimeError(f"start.sh failed ({r.returncode}): {r.stderr.strip()}")
             deadline = time.monotonic() + timeout

@@ -43,7 +43,7 @@ HALF_SPAN_M = 0.5
 # SITL's simulated battery empties to 50 % in 60 s of flight (SIM_BAT_DRAIN), after which PX4
 # refused to re-arm a landed vehicle ("Resolve system health failures first"): a sprayer's
 # battery lasts a sortie of a quarter of an hour
-PX4_PARAMS = {"SIM_BAT_DRAIN": 900}
+PX4_PARAMS = {"SIM_BAT_DRAIN": 900, "SENS_IMU_AUTOCAL": 0}
 
 
 class Px4Fleet:

@@ -1,6 +1,6 @@
 """What goes wrong mid-mission, on five real PX4 SITL autopilots through the REST API (#20):
-pause and resume; one vehicle sent home (its resume is refused while PX4 will not re-arm it,
-and the mission ends incomplete with its share left); a PX4 process killed;
+pause and resume; one vehicle sent home and resumed from its breakpoint after its landing; a
+PX4 process killed;
 a motor failure injected (``MAV_CMD_INJECT_FAILURE``, ``SYS_FAILURE_EN=1``); the service
 restarted. Backends and control modes alternate between the scenarios (each runs five PX4 for
 two to three minutes): with :mod:`test_px4_missions` every pairing of the two flies.
@@ -15,8 +15,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
 from pymavlink import mavutil
 
+from gcs.geo import LocalFrame
 from tests.px4.conftest import Px4Gcs, check_flight, story
 from tests.px4.test_px4_missions import PARAMS, SMALL_FIELD
 
@@ -79,31 +81,25 @@ def test_pause_resume_and_one_vehicle_sent_home(px4_gcs) -> None:
     got = gcs.post(f"/missions/{mid}/vehicles/2/rtl", status=202)
     (bp,) = [b for b in got["breakpoints"] if b["vehicle"] == 2 and b["reason"] == "operator RTL"]
     wait_phases(gcs, mid, {2: ("landed",)}, 120)
-    # The mission waits for vehicle 2's resume (hold_for_refill); the others fly on. PX4 then
-    # refused to re-arm it for minutes after its landing ("Resolve system health failures
-    # first"): the resume says so, 409 naming the check, instead of taking off into a 30 s
-    # arming timeout. (Its resume from the breakpoint flies on gcs.sim: tests/sitl.)
-    r = gcs.http.post(f"/api/v1/missions/{mid}/vehicles/2/resume")
-    if r.status_code == 409:
-        assert "armable" in r.json()["detail"], r.text
-    else:
-        assert r.status_code == 202, r.text
-    wait_phases(gcs, mid, {k: ("landed",) for k in (0, 1, 3, 4)}, 300)
-    if r.status_code == 409:  # the operator gives up the rest of vehicle 2's share
-        gcs.post(f"/missions/{mid}/finish", status=202)
+    # The mission waits for vehicle 2's resume (hold_for_refill); the others fly on. Right
+    # after its landing PX4 still says "not armable" for a moment: the resume's preflight
+    # waits for it. (PX4 SITL once refused re-arming for minutes after committing an
+    # in-flight IMU calibration on landing: the suite sets SENS_IMU_AUTOCAL 0, conftest.)
+    gcs.post(f"/missions/{mid}/vehicles/2/resume", status=202)
+    wait_phases(gcs, mid, {k: ("landed",) for k in range(5)}, 300)
     final = gcs.wait_final(mid, 300)
     texts = [e["text"] for e in gcs.events(mid)]
     assert [v["phase"] for v in final["vehicles"]] == ["landed"] * 5, story(texts)
     for what in ("pause", "resume", "rtl"):
         assert f"operator: {what}" in texts, story(texts)
-    if r.status_code == 409:
-        assert final["state"] == "incomplete", (final["state"], story(texts))
-        (left,) = final["left"]["open_breakpoints"]
-        assert left["vehicle"] == 2 and left["mission_time"] == bp["mission_time"], final["left"]
-    else:
-        assert final["state"] == "completed", (final["state"], story(texts))
-        resumed = [t for t in texts if "resuming from breakpoint" in t]
-        assert resumed and f"τ = {bp['mission_time']:.2f} s" in resumed[0], story(texts)
+    assert final["state"] == "completed", (final["state"], story(texts))
+    resumed = [t for t in texts if "resuming from breakpoint" in t]
+    assert resumed and f"τ = {bp['mission_time']:.2f} s" in resumed[0], story(texts)
+    # PX4's truth: vehicle 2 took off twice (the mission's start and the resume)
+    origin = SMALL_FIELD["local"]["origin"]
+    tr = gcs.fleet.tracks(LocalFrame(origin["lon"], origin["lat"]))[2]
+    up = tr[:, 3] > 1.0
+    assert int(np.sum(up[1:] & ~up[:-1])) == 2, "vehicle 2 took off twice"
     check_flight(gcs, SMALL_FIELD, m)
     assert_pumps_off(gcs, mid)
 

@@ -236,3 +236,66 @@ def test_an_abort_while_a_takeoff_is_answered_and_a_silent_link_fail_one_vehicle
     out = asyncio.run(asyncio.wait_for(rt.run(), 60))
     assert out["phases"] == ["failed", "landed"]
     assert any("take-off: no COMMAND_ACK" in e[2] for e in rt.events), rt.events
+
+
+class RearmLink(AirLink):
+    """PX4 after a landing: its pre-arm checks say "not armable" until ``unarmable_until``,
+    ``refuse_arms`` more arming commands are denied ("Resolve system health failures
+    first", as after SITL committed an in-flight IMU calibration), and none is accepted in
+    OFFBOARD (where PX4 v1.16 left a vehicle its return had landed)."""
+
+    def __init__(self, sys_id: int, east: float) -> None:
+        super().__init__(sys_id, east)
+        self.unarmable_until = 0.0
+        self.refuse_arms = 0
+
+    def state(self):  # type: ignore[override]
+        self._up(armable=time.monotonic() >= self.unarmable_until)
+        return super().state()
+
+    async def arm(self) -> bool:
+        if self.state().mode == "OFFBOARD":  # no stream: PX4 will not arm in OFFBOARD
+            self.calls.append("arm denied in OFFBOARD")
+            self.last_error = "COMMAND_DENIED"
+            return False
+        if self.refuse_arms > 0:
+            self.refuse_arms -= 1
+            self.calls.append("arm denied")
+            self.last_error = "COMMAND_DENIED"
+            return False
+        return await super().arm()
+
+
+def test_a_resume_waits_for_pre_arm_checks_and_a_refused_arming_keeps_its_breakpoint() -> None:
+    links = [RearmLink(1, 0.0), RearmLink(2, 5.0)]
+    cfg = MissionConfig(**FAST, hold_for_refill=True, takeoff_timeout_s=1.0)
+    rt = MissionRuntime(two_drone_plan(), links, cfg)
+
+    async def go() -> dict:
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "plan" and rt.tau > 5.0, 10, "spraying")
+        rt.rtl_vehicle(1, "operator RTL")
+        await wait_for(lambda: rt.runs[1].phase == Phase.LANDED, 10, "landed")
+        bp = rt.open_breakpoint[1]
+        # not armable for 2 s after its landing: the resume's preflight waits, then arming
+        # is denied past the take-off's time: on the ground again, the breakpoint open
+        links[1].unarmable_until = time.monotonic() + 2.0
+        links[1].refuse_arms = 1000
+        t0 = time.monotonic()
+        await rt.resume_from_breakpoint(1)
+        assert time.monotonic() - t0 >= 1.9  # it waited for the pre-arm checks
+        await wait_for(lambda: rt.runs[1].phase == Phase.LANDED, 10, "landed again")
+        assert rt.open_breakpoint[1] == bp and "arm denied" in links[1].calls
+        why = [t.reason for t in rt.transitions if t.vehicle == 1][-1]
+        assert why.startswith("arming refused: COMMAND_DENIED") and "stays open" in why, why
+        # the autopilot arms again: the second resume flies the rest of the share, though
+        # PX4 left the vehicle disarmed in OFFBOARD (its preflight puts it in Hold first)
+        links[1].refuse_arms = 0
+        links[1].tracker.update(mode="OFFBOARD")
+        await rt.resume_from_breakpoint(1)
+        await wait_for(lambda: rt.runs[1].phase == Phase.SPRAYING, 10, "spraying again")
+        return await asyncio.wait_for(task, 60)
+
+    out = asyncio.run(go())
+    assert out["phases"] == ["landed", "landed"] and out["open_breakpoints"] == {}
+    assert "arm denied in OFFBOARD" not in links[1].calls
