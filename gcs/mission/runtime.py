@@ -155,8 +155,8 @@ SORTIE_DONE = "sortie done:"  # breakpoint reason of a planned break (gcs.planni
 PUMP_STEP = 0.03  # a flow change of this fraction of full flow is sent (dose control)
 PUMP_MIN_INTERVAL_S = 0.2  # mission s: flow updates at most this often per vehicle
 TANK_REPORT_WAIT_S = 3.0  # wall s the preflight waits for a level before asking for a fill
-# wall s a resume's preflight waits for the autopilot's pre-arm checks alone: PX4 v1.16 SITL
-# still said "not armable" 1 s after its landing's disarm (the checks run again once disarmed)
+# wall s a resume's preflight waits for the autopilot's pre-arm checks alone (PX4 reports
+# them again once disarmed, and again after the switch to Hold below)
 ARMABLE_SETTLE_S = 5.0
 WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
 GUARD_BRAKE_M_S2 = 2.5  # what the proximity guard counts on Hold to brake at (PX4: 3 m/s²)
@@ -614,8 +614,7 @@ class MissionRuntime:
     def _arming_refused(self, i: int) -> None:
         """The autopilot would not arm vehicle i within the take-off's time. A resumed
         vehicle never left the ground: it is landed again with its breakpoint open, to be
-        resumed once the autopilot is armable (PX4 SITL refused re-arming for minutes after
-        committing an in-flight IMU calibration on its landing); at a mission's start it fails."""
+        resumed once the autopilot is armable; at a mission's start it fails."""
         link, bp = self.links[i], self._resuming.pop(i, None)
         s = link.state()
         if bp is None or s.armed or s.in_air:

@@ -40,9 +40,11 @@ FINAL = ("completed", "incomplete", "aborted", "failed")
 # plan that passes an obstacle nearer than their sum, and the suite re-plans as it is told
 TRACKING_ALLOWANCE_M = {"trajectory": 1.5, "smc": 0.6}
 HALF_SPAN_M = 0.5
-# SITL's simulated battery empties to 50 % in 60 s of flight (SIM_BAT_DRAIN), after which PX4
-# refused to re-arm a landed vehicle ("Resolve system health failures first"): a sprayer's
-# battery lasts a sortie of a quarter of an hour
+# SITL's simulated battery empties to 50 % in 60 s of flight (SIM_BAT_DRAIN): a sprayer's
+# battery lasts a sortie of a quarter of an hour. SENS_IMU_AUTOCAL 0: on each landing SITL
+# commits the accelerometer offset its EKF learned in flight (SIH's IMU has none), so every
+# sortie would fly another calibration. (The refused re-arming after a landing, "Resolve
+# system health failures first", was PX4 left disarmed in OFFBOARD: the runtime holds first.)
 PX4_PARAMS = {"SIM_BAT_DRAIN": 900, "SENS_IMU_AUTOCAL": 0}
 
 

@@ -81,10 +81,10 @@ def test_pause_resume_and_one_vehicle_sent_home(px4_gcs) -> None:
     got = gcs.post(f"/missions/{mid}/vehicles/2/rtl", status=202)
     (bp,) = [b for b in got["breakpoints"] if b["vehicle"] == 2 and b["reason"] == "operator RTL"]
     wait_phases(gcs, mid, {2: ("landed",)}, 120)
-    # The mission waits for vehicle 2's resume (hold_for_refill); the others fly on. Right
-    # after its landing PX4 still says "not armable" for a moment: the resume's preflight
-    # waits for it. (PX4 SITL once refused re-arming for minutes after committing an
-    # in-flight IMU calibration on landing: the suite sets SENS_IMU_AUTOCAL 0, conftest.)
+    # The mission waits for vehicle 2's resume (hold_for_refill); the others fly on. PX4
+    # left it disarmed in OFFBOARD, where it refuses to arm without a stream ("Resolve
+    # system health failures first"): the resume's preflight puts it in Hold, then waits
+    # for the autopilot's pre-arm checks.
     gcs.post(f"/missions/{mid}/vehicles/2/resume", status=202)
     wait_phases(gcs, mid, {k: ("landed",) for k in range(5)}, 300)
     final = gcs.wait_final(mid, 300)
