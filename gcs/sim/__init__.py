@@ -22,7 +22,7 @@ In a child process (own GIL; fault injection over the JSON control interface)::
         sim.control().call("fault", spec="link_drop:vehicle=1,duration=5")
 
 From the shell: ``gcs sim --vehicles 5 --home 47.3977,8.5456 [--wind 3,45] [--spacing 5]``
-(:mod:`gcs.cli_sim`; also ``python -m gcs.sim``). Deterministic, faster than real time:
+(:mod:`gcs.cli.sim`; also ``python -m gcs.sim``). Deterministic, faster than real time:
 ``SimFleet(cfg).advance(seconds)`` without sockets, or ``FleetConfig(speedup=k)`` on UDP.
 
 Fidelity against px4-wire.md. Matched: HEARTBEAT identity (type 2, autopilot 12, base_mode

@@ -2,7 +2,7 @@
 
 import sys
 
-from gcs.cli_sim import main
+from gcs.cli.sim import main
 
 if __name__ == "__main__":
     sys.exit(main())

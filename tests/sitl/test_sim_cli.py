@@ -8,7 +8,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs import cli_sim
+from gcs.cli import sim as cli_sim
 from gcs.sim import FaultKind
 from gcs.sim.process import SimProcess
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs import cli_simulate
+from gcs.cli import simulate as cli_simulate
 from gcs.control import reference
 from gcs.planning import plan as plan_mod
 from gcs.planning.trajectory import Trajectory

@@ -24,7 +24,7 @@ import httpx
 from gcs.config import Settings, VehicleSpec
 from gcs.geo import LocalFrame
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PAPER = {"max_deviation_m": 0.12, "over_sprayed_pct": 0.31, "missed_pct": 0.34, "op_s": 239.0}
 TANK_FILL_L = 10.0  # the simulated tank (gcs.control.model.VehicleParams.tank_capacity_l), full
 
@@ -213,7 +213,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _plan_only(args: argparse.Namespace) -> int:
-    from gcs.cli import cmd_plan
+    from gcs.cli.plan import cmd_plan
 
     ns = argparse.Namespace(
         field=str(ROOT / "examples" / "paper_field.json"),

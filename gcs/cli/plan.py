@@ -1,9 +1,11 @@
-"""The `gcs` command line: plan, simulate, demo (serve and sim arrive with the service)."""
+"""``gcs plan FIELD``: plan a field file for a formation and write the plan JSON (and a picture).
+
+``--schema PATH`` also (or only) writes the plan document's JSON Schema.
+"""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from pathlib import Path
@@ -75,35 +77,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_serve(args: argparse.Namespace) -> int:
-    """Run the mission service (settings from GCS_* env vars, overridden by the flags)."""
-    import uvicorn
-
-    from gcs.api.app import create_app
-    from gcs.config import Settings, VehicleSpec
-
-    overrides: dict[str, object] = {}
-    if args.host:
-        overrides["host"] = args.host
-    if args.port:
-        overrides["port"] = args.port
-    if args.database_url:
-        overrides["database_url"] = args.database_url
-    try:
-        settings = Settings(**overrides)
-        if args.vehicle:
-            settings.vehicles = [*settings.vehicles, *(VehicleSpec(url=u) for u in args.vehicle)]
-    except ValueError as exc:
-        print(f"gcs serve: {exc}", file=sys.stderr)
-        return 2
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
-    return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gcs", description="agrifleet ground control")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``plan`` to the ``gcs`` command line (``func=`` set)."""
     p = sub.add_parser("plan", help="plan a field for a formation of spraying drones")
     p.add_argument("field", nargs="?", help="field spec (JSON or GeoJSON)")
     p.add_argument("--drones", type=int, help="formation size (default 5)")
@@ -130,33 +105,3 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--svg", help="picture to write (.svg or .png)")
     p.add_argument("--schema", help="also write the plan's JSON Schema here")
     p.set_defaults(func=cmd_plan)
-
-    s = sub.add_parser("serve", help="run the mission service (REST, WebSocket, dashboard)")
-    s.add_argument("--host", help="bind address (GCS_HOST, default 127.0.0.1)")
-    s.add_argument("--port", type=int, help="port (GCS_PORT, default 8000)")
-    s.add_argument("--database-url", help="SQLAlchemy URL (GCS_DATABASE_URL)")
-    s.add_argument(
-        "--vehicle",
-        action="append",
-        help="vehicle URL, e.g. udpin://0.0.0.0:14540 (repeat; adds to GCS_VEHICLES)",
-    )
-    s.set_defaults(func=cmd_serve)
-
-    for name in ("demo", "cli_simulate", "cli_sim"):
-        try:
-            module = importlib.import_module(f"gcs.{name}")
-        except ModuleNotFoundError as exc:  # that layer has not landed yet
-            if exc.name != f"gcs.{name}":
-                raise
-            continue
-        module.register(sub)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -7,7 +7,8 @@ Outputs in ``--out`` (default ``./simulate-out``):
 - ``flown.csv``: the same samples, one row per drone and time;
 - ``paths.png``: planned vs flown paths (plan view) and tracking error over time.
 
-The lead wires :func:`register` into ``gcs.cli``, which dispatches via ``args.func(args)``.
+:func:`register` adds the subcommand to ``gcs`` (:mod:`gcs.cli`), which dispatches via
+``args.func(args)``.
 """
 
 from __future__ import annotations
@@ -272,7 +273,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (until gcs.cli wires the subcommand)."""
+    """Stand-alone entry: ``python -m gcs.cli.simulate`` (``gcs simulate`` without the rest)."""
     parser = argparse.ArgumentParser(prog="gcs")
     sub = parser.add_subparsers(dest="command", required=True)
     register(sub)
