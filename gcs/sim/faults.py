@@ -170,3 +170,29 @@ class FaultState:
             for f in self.faults
             if f.start <= now and (f.end is None or now < f.end) and f.spec.kind in TIMED
         ]
+
+
+class FaultEffects:
+    """Faults injected into :class:`gcs.sim.autopilot.Autopilot` (mixed into it).
+
+    Timed faults are asked about where they act (the link, the GPS fix); the one-shot ones are
+    applied here once they are due: the battery set low, the tank emptied, a motor failed.
+    """
+
+    def inject(self, spec: FaultSpec, now: float) -> None:
+        self.faults.add(spec, now)
+
+    def clear_faults(self, kind: FaultKind | None = None) -> None:
+        self.faults.clear(kind)
+        if kind in (None, FaultKind.MOTOR_FAILURE):
+            self.phys.motor_failed[self.i] = 0
+
+    def _apply_one_shot_faults(self, now: float) -> None:
+        for spec in self.faults.due_once(now):
+            if spec.kind == FaultKind.LOW_BATTERY:
+                self.phys.battery_wh[self.i] = spec.effective_value * self.vehicle.battery_wh
+            elif spec.kind == FaultKind.EMPTY_TANK:
+                self.phys.tank_l[self.i] = 0.0
+            elif spec.kind == FaultKind.MOTOR_FAILURE:
+                self.phys.motor_failed[self.i] = int(spec.effective_value)
+        self.faults.prune(now)

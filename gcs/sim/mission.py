@@ -1,15 +1,6 @@
-"""Mission storage, the MAVLink mission protocol's transfers, and the geofence.
+"""Mission storage, the checks an upload passes, and the geofence.
 
-Protocol (https://mavlink.io/en/services/mission.html), per mission type (MISSION, FENCE,
-RALLY), as PX4 answers it:
-
-- Upload: MISSION_COUNT → the vehicle requests each item with MISSION_REQUEST_INT (or
-  MISSION_REQUEST if the GCS sent float MISSION_ITEMs) → MISSION_ITEM_INT … → MISSION_ACK. A
-  request unanswered for 0.25 s is repeated, up to 10 times, then the transfer is dropped
-  silently. Out-of-order items re-request the expected one. The stored plan is replaced only
-  when the whole upload validated (atomic, as PX4's dataman double buffer). COUNT 0 clears.
-- Download: MISSION_REQUEST_LIST → MISSION_COUNT; MISSION_REQUEST_INT(seq) → MISSION_ITEM_INT.
-- MISSION_CLEAR_ALL (type or ALL) → MISSION_ACK accepted.
+The MAVLink mission protocol that fills the store is :mod:`gcs.sim.mission_protocol`.
 
 Validation on upload (PX4's feasibility checks, reduced): supported commands only (else
 MAV_MISSION_UNSUPPORTED), global or mission frames for NAV items (else UNSUPPORTED_FRAME),

@@ -24,8 +24,12 @@ import math
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from gcs.control.model import VehicleParams
+from gcs.sim.px4 import MAV
 
 REAL32 = 9  # MAV_PARAM_TYPE_REAL32
 INT32 = 6  # MAV_PARAM_TYPE_INT32
@@ -215,3 +219,75 @@ class ParamStore:
             len(self._defs),
             self._index[name],
         )
+
+
+class ParamProtocol:
+    """The parameter protocol of :class:`gcs.sim.autopilot.Autopilot` (mixed into it).
+
+    PARAM_REQUEST_LIST / _READ (by index or name) answered with PARAM_VALUE, PARAM_SET written
+    and echoed (an unknown name or a type it cannot read: a STATUSTEXT and no PARAM_VALUE, as
+    PX4), and every write pushed into the physics' gains, limits, pump flow and tank capacity.
+    """
+
+    def _param_value(self, name: str) -> None:
+        pid, val, ptype, count, index = self.params.wire(name)
+        self.send(self.mav.param_value_encode(pid, val, ptype, count, index))
+
+    def _param_msg(self, m: Any, t: str, src: tuple[int, int]) -> None:
+        if not self._for_me(m, "target_system", "target_component"):
+            return
+        if t == "PARAM_REQUEST_LIST":
+            for d in self.params:
+                self._param_value(d.name)
+        elif t == "PARAM_REQUEST_READ":
+            if m.param_index >= 0:
+                d = self.params.by_index(int(m.param_index))
+                if d is not None:
+                    self._param_value(d.name)
+                return
+            name = _cstr(m.param_id)
+            if name in self.params:
+                self._param_value(name)
+        elif t == "PARAM_SET":
+            name = _cstr(m.param_id)
+            if name not in self.params:
+                self.statustext(MAV.MAV_SEVERITY_ERROR, f"[pm] unknown param: {name}")
+                return
+            d = self.params.definition(name)
+            v = decode_value(float(m.param_value), int(m.param_type), d.type)
+            if v is None:
+                # PX4 writes nothing and sends no PARAM_VALUE back.
+                self.statustext(MAV.MAV_SEVERITY_ERROR, "[pm] param types mismatch")
+                return
+            self.params.set(name, v)
+            self._apply_params()
+            self._param_value(name)
+
+    def _apply_params(self) -> None:
+        """Push parameter values into the physics' per-vehicle gains and limits."""
+        p = self.params
+        g = self.phys.gains
+        i = self.i
+        g.pos_p[i] = (p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"])
+        g.vel_p[i] = (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"])
+        g.vel_i[i] = (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"])
+        g.vel_d[i] = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
+        g.vel_max_xy[i] = max(p["MPC_XY_VEL_MAX"], 0.1)
+        g.vel_up[i] = max(p["MPC_Z_VEL_MAX_UP"], 0.1)
+        g.vel_dn[i] = max(p["MPC_Z_VEL_MAX_DN"], 0.1)
+        g.tilt_max[i] = math.radians(float(np.clip(p["MPC_TILTMAX_AIR"], 5.0, 89.0)))
+        g.thr_min[i] = float(np.clip(p["MPC_THR_MIN"], 0.0, 0.8))
+        g.att_p[i] = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
+        g.rate_max[i] = np.radians(
+            [p["MC_ROLLRATE_MAX"], p["MC_PITCHRATE_MAX"], p["MC_YAWRATE_MAX"]]
+        )
+        self.phys.flow_lps[i] = max(p["SPR_FLOW_MAX"], 0.0) / 60.0
+        self.phys.tank_capacity[i] = max(p["SPR_TANK_CAP"], 0.0)
+        if self.phys.tank_l[i] > self.phys.tank_capacity[i]:
+            self.phys.tank_l[i] = self.phys.tank_capacity[i]
+
+
+def _cstr(v: Any) -> str:
+    if isinstance(v, bytes):
+        v = v.decode("ascii", "replace")
+    return str(v).split("\x00", 1)[0]

@@ -355,3 +355,37 @@ BUILDERS: dict[int, Callable[[Autopilot, float], Any]] = {
     MAV.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _tank_first,
     MAV.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
 }
+
+
+class Streams:
+    """The telemetry streams of :class:`gcs.sim.autopilot.Autopilot` (mixed into it).
+
+    Each message at its interval (``Autopilot.intervals``: PX4's rates, or the light profile's,
+    until SET_MESSAGE_INTERVAL changes one).
+    """
+
+    def tick_telemetry(self, now: float) -> None:
+        """Send every stream that is due."""
+        if now + 1e-9 < self._next_any or not self.booted(now):
+            return
+        nxt = math.inf
+        for mid, interval in self.intervals.items():
+            if interval is None:
+                continue
+            due = self.next_due.get(mid, now)
+            if now + 1e-9 >= due:
+                due += interval
+                if due <= now:
+                    due = now + interval
+                self.next_due[mid] = due
+                if mid == MAV.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+                    for msg in tank_values(self, now):
+                        self.send(msg)
+                else:
+                    builder = BUILDERS.get(mid)
+                    msg = None if builder is None else builder(self, now)
+                    if msg is not None:
+                        self.send(msg)
+            if due < nxt:
+                nxt = due
+        self._next_any = nxt
