@@ -44,11 +44,15 @@ prediction, rally points or terrain, the hover-thrust estimator replaced by the 
 model, plus two extra streams: NAMED_VALUE_FLOAT "PUMP" (and "TANK_L" only with
 ``FleetConfig.report_tank``: PX4 reports no tank) and WIND_COV.
 
-Modules: :mod:`.px4` (identity, modes, rates), :mod:`.params`, :mod:`.physics` (cascade +
-model + estimator + ground), :mod:`.navigator` (auto modes), :mod:`.mission` (protocol,
-fence), :mod:`.autopilot` (commander, protocol handling, failsafes), :mod:`.telemetry`,
-:mod:`.wire` (fast MAVLink 2 framing), :mod:`.faults`, :mod:`.fleet` (sockets, clock, loop),
-:mod:`.control` (JSON control interface), :mod:`.process` (a fleet in a child process).
+Modules: :mod:`.px4` (identity, modes, rates), :mod:`.autopilot` (one vehicle: its state, boot
+and tick, made of :mod:`.link` (peer, parsing, sending), :mod:`.commands` (message routing, a
+handler a command), :mod:`.offboard`, :mod:`.commander` (modes, arming, home), :mod:`.failsafe`,
+:mod:`.params` (table and protocol), :mod:`.mission_protocol`, :mod:`.pump`, :mod:`.faults`
+and :mod:`.telemetry`'s streams), :mod:`.mission` (storage, validation, fence),
+:mod:`.telemetry` and :mod:`.sensors` (the messages), :mod:`.physics` (model, estimator,
+ground) with :mod:`.cascade` (PX4's controllers), :mod:`.navigator` (auto modes) with
+:mod:`.mission_flight`, :mod:`.wire` (fast MAVLink 2 framing), :mod:`.fleet` (sockets, clock,
+loop), :mod:`.control` (JSON control interface), :mod:`.process` (a fleet in a child process).
 """
 
 from gcs.sim.autopilot import Autopilot, BootTiming
