@@ -22,7 +22,7 @@ In a child process (own GIL; fault injection over the JSON control interface)::
         sim.control().call("fault", spec="link_drop:vehicle=1,duration=5")
 
 From the shell: ``gcs sim --vehicles 5 --home 47.3977,8.5456 [--wind 3,45] [--spacing 5]``
-(:mod:`gcs.cli_sim`; also ``python -m gcs.sim``). Deterministic, faster than real time:
+(:mod:`gcs.cli.sim`; also ``python -m gcs.sim``). Deterministic, faster than real time:
 ``SimFleet(cfg).advance(seconds)`` without sockets, or ``FleetConfig(speedup=k)`` on UDP.
 
 Fidelity against px4-wire.md. Matched: HEARTBEAT identity (type 2, autopilot 12, base_mode
@@ -44,11 +44,15 @@ prediction, rally points or terrain, the hover-thrust estimator replaced by the 
 model, plus two extra streams: NAMED_VALUE_FLOAT "PUMP" (and "TANK_L" only with
 ``FleetConfig.report_tank``: PX4 reports no tank) and WIND_COV.
 
-Modules: :mod:`.px4` (identity, modes, rates), :mod:`.params`, :mod:`.physics` (cascade +
-model + estimator + ground), :mod:`.navigator` (auto modes), :mod:`.mission` (protocol,
-fence), :mod:`.autopilot` (commander, protocol handling, failsafes), :mod:`.telemetry`,
-:mod:`.wire` (fast MAVLink 2 framing), :mod:`.faults`, :mod:`.fleet` (sockets, clock, loop),
-:mod:`.control` (JSON control interface), :mod:`.process` (a fleet in a child process).
+Modules: :mod:`.px4` (identity, modes, rates), :mod:`.autopilot` (one vehicle: its state, boot
+and tick, made of :mod:`.link` (peer, parsing, sending), :mod:`.commands` (message routing, a
+handler a command), :mod:`.offboard`, :mod:`.commander` (modes, arming, home), :mod:`.failsafe`,
+:mod:`.params` (table and protocol), :mod:`.mission_protocol`, :mod:`.pump`, :mod:`.faults`
+and :mod:`.telemetry`'s streams), :mod:`.mission` (storage, validation, fence),
+:mod:`.telemetry` and :mod:`.sensors` (the messages), :mod:`.physics` (model, estimator,
+ground) with :mod:`.cascade` (PX4's controllers), :mod:`.navigator` (auto modes) with
+:mod:`.mission_flight`, :mod:`.wire` (fast MAVLink 2 framing), :mod:`.fleet` (sockets, clock,
+loop), :mod:`.control` (JSON control interface), :mod:`.process` (a fleet in a child process).
 """
 
 from gcs.sim.autopilot import Autopilot, BootTiming
