@@ -7,6 +7,9 @@ ours | baseline (same run) | paper | goal | met? — built from the scripts' RES
 script that failed, timed out or changed its keys gives a row that says so instead.
 
 Each script runs with a timeout (``--timeout``, 300 s) so that ``make bench`` is bounded.
+Scripts that fly real PX4 (:data:`PX4_SCRIPTS`: half an hour, PX4 SITL needed) run only when
+named in ``--only``, with an hour's timeout. A script not run this time keeps its table from
+the report it replaces, marked with the date it was measured.
 Usage: ``python bench/run_all.py [--only spray_coverage ingest] [--timeout 300] [--out FILE]``.
 """
 
@@ -341,6 +344,32 @@ def summary(sections: dict[str, tuple[list[dict], int, str]]) -> list[str]:
     return out
 
 
+PX4_SCRIPTS = {"px4_vs_sim.py"}
+PX4_TIMEOUT_S = 3600.0
+
+
+def earlier_sections(report: Path) -> dict[str, list[str]]:
+    """Each script's block (``## name.py …`` to the next heading) of an earlier report, with
+    the date it was measured on its heading."""
+    if not report.is_file():
+        return {}
+    lines = report.read_text().splitlines()
+    measured = next((ln for ln in lines if ln.startswith("Measured on ")), "")
+    date = measured.split(", ")[-2] if measured.count(", ") >= 2 else "an earlier run"
+    out: dict[str, list[str]] = {}
+    name = None
+    for ln in lines:
+        if ln.startswith("## ") and ".py" in ln:
+            name = ln[3:].split(" ", 1)[0]
+            kept = "" if "(kept from" in ln else f" (kept from {date})"
+            out[name] = [ln + kept]
+        elif ln.startswith("## "):
+            name = None
+        elif name is not None:
+            out[name].append(ln)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", help="script names without .py (default: all)")
@@ -350,6 +379,9 @@ def main(argv: list[str] | None = None) -> int:
     scripts = sorted(p for p in HERE.glob("*.py") if p.name != "run_all.py")
     if args.only:
         scripts = [p for p in scripts if p.stem in args.only]
+    else:
+        scripts = [p for p in scripts if p.name not in PX4_SCRIPTS]
+    earlier = earlier_sections(args.out)
     load_start, t_start = load(), time.perf_counter()
     sections: dict[str, tuple[list[dict], int, str]] = {}
     blocks, failed = [], []
@@ -363,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
                 capture_output=True,
                 text=True,
                 cwd=HERE.parent,
-                timeout=args.timeout,
+                timeout=PX4_TIMEOUT_S if script.name in PX4_SCRIPTS else args.timeout,
             )
             stdout, stderr, rc = proc.stdout, proc.stderr, proc.returncode
         except subprocess.TimeoutExpired as exc:
@@ -408,6 +440,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, table, took, status in blocks:
         suffix = f" — {status}" if status else ""
         out += [f"## {name} ({took:.0f} s){suffix}", "", "```", *table, "```", ""]
+    ran = {name for name, *_ in blocks}
+    for name, block in earlier.items():
+        if name not in ran:
+            out += block if block[-1] == "" else [*block, ""]
     args.out.write_text("\n".join(out))
     print("\n".join(summary(sections)))
     print(f"wrote {args.out}")
