@@ -1,0 +1,362 @@
+"""One plan flown on five PX4 SITL autopilots and on five ``gcs.sim`` vehicles, side by side.
+
+The same field, plan parameters and mission body go through the real service (uvicorn, REST,
+SQLite) twice per control mode: once with five PX4 v1.16 SITL instances
+(:class:`gcs.sim.px4_sitl.Px4Sitl`, 1×, PX4's own clock) and once with five simulated
+vehicles (:mod:`gcs.sim` in a child process, ``--sim-speedup`` × real time), homes 3 m apart
+east of the field's origin on both. For each flight, from the *truth* (PX4: its simulated
+state ``HIL_STATE_QUATERNION`` on the GCS link; ``gcs.sim``: its physics' true position), not
+from what the vehicles report:
+
+- cross-track p50 / p95 / max [m]: horizontal distance of every pump-on sample to its
+  drone's planned path, over all five drones;
+- height spread [m]: standard deviation and p95 of |h − spray height| of the pump-on samples,
+  h above the vehicle's home;
+- missed and over-sprayed [% of the sprayable area]: the truth's tracks with the pump's true
+  state (PX4: each acknowledged ``DO_SET_ACTUATOR``'s send time, from the service's tlog;
+  ``gcs.sim``: its pump) through :class:`gcs.coverage.live.LiveCoverage` at 0.1 m, the way
+  the service measures its own estimate; the service's figures (its report, from the
+  vehicles' estimated positions) beside them;
+- operation time (take-off to last landing, the service's report) [s].
+
+A last column gives ``gcs.sim`` / PX4 for each figure, and whether it is within the issue's
+factor of 1.5 (#20: every ``gcs.sim`` figure within 1.5× of PX4's).
+
+Usage::
+
+    python bench/px4_vs_sim.py                         # the paper's field, both modes
+    python bench/px4_vs_sim.py --field examples/l_field_hole.json --modes smc
+    python bench/px4_vs_sim.py --backend mavsdk --sim-speedup 1
+
+Needs PX4 SITL (``$GCS_PX4_SITL`` or ``../shared/px4-sitl``): without it, only the
+``gcs.sim`` column is flown and the script says so. Takes ≈ 7 min per mode on PX4 (the
+paper's field at 1×) plus the simulator's flights. Prints the table and, last,
+``RESULT {json}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from gcs.coverage.live import LiveCoverage  # noqa: E402
+from gcs.geo import LocalFrame  # noqa: E402
+from gcs.planning.field_spec import field_from_spec  # noqa: E402
+from gcs.planning.plan import Plan  # noqa: E402
+from gcs.sim import BootTiming, FleetConfig  # noqa: E402
+from gcs.sim.ports import find_free_base  # noqa: E402
+from gcs.sim.px4_sitl import Px4Sitl, find_px4_sitl  # noqa: E402
+from tests.api.conftest import RemoteFleet  # noqa: E402
+from tests.px4.conftest import (  # noqa: E402
+    HALF_SPAN_M,
+    PX4_PARAMS,
+    TRACKING_ALLOWANCE_M,
+    Px4Fleet,
+    Px4Gcs,
+)
+
+HOME_SPACING_M = 3.0  # Px4Sitl's default: instance i sits 3 m·i east of the home
+PUMP_ON = 0.05  # a commanded flow fraction above this is "on"
+FACTOR = 1.5  # the issue's goal: gcs.sim within this factor of PX4
+FIGURES = (  # key, label, unit
+    ("xt_p50", "cross-track p50", "m"),
+    ("xt_p95", "cross-track p95", "m"),
+    ("xt_max", "cross-track max", "m"),
+    ("h_std", "height σ", "m"),
+    ("h_p95", "height |Δh| p95", "m"),
+    ("missed_truth", "missed (truth)", "%"),
+    ("over_truth", "over-sprayed (truth)", "%"),
+    ("missed_est", "missed (service)", "%"),
+    ("over_est", "over-sprayed (service)", "%"),
+    ("dev_max_est", "max deviation (service)", "m"),
+    ("op_time", "operation time", "s"),
+)
+
+
+# -- the truth ---------------------------------------------------------------------------------
+
+
+class SimTruth:
+    """The simulator's true positions and pump, sampled through its control interface, as
+    rows (t, x, y, h, pump) per vehicle in the plan's frame (t: the simulator's clock)."""
+
+    def __init__(self, fleet: RemoteFleet, frame: LocalFrame, period_s: float = 0.02) -> None:
+        self.fleet, self.frame, self.period_s = fleet, frame, period_s
+        n = fleet.config.count
+        homes = [fleet.config.home_of(i) for i in range(n)]
+        self.home_frames = [LocalFrame(lon, lat) for lat, lon in homes]
+        self.rows: list[list[tuple[float, ...]]] = [[] for _ in range(n)]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sim-truth", daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            snaps = self.fleet.snapshot()
+            now = self.fleet.now
+            for i, s in enumerate(snaps):
+                x, y, z = s["enu_true"]
+                lon, lat = self.home_frames[i].to_lonlat(x, y)
+                px, py = self.frame.to_enu(lon, lat)
+                h = z - (s["enu_est"][2] - s["alt_rel"])  # true height above the home
+                self.rows[i].append((now, float(px), float(py), float(h), float(s["pump"])))
+
+    def __enter__(self) -> SimTruth:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def tracks(self) -> list[np.ndarray]:
+        return [np.asarray(r, dtype=float).reshape(-1, 5) for r in self.rows]
+
+
+def pump_switches(tlog: Path, wall_minus_mono: float) -> dict[int, list[tuple[float, bool]]]:
+    """Per system id, (monotonic time, on) of each pump command PX4 acknowledged as accepted:
+    the time the service sent it (PX4 applies it on receipt; loopback takes microseconds)."""
+    log = mavutil.mavlink_connection(str(tlog))
+    sent: dict[int, tuple[float, float]] = {}
+    out: dict[int, list[tuple[float, bool]]] = {}
+    types = ["COMMAND_LONG", "COMMAND_INT", "COMMAND_ACK"]
+    while (m := log.recv_match(type=types)) is not None:
+        if m.get_type() == "COMMAND_ACK":
+            sid = m.get_srcSystem()
+            if m.command == mavutil.mavlink.MAV_CMD_DO_SET_ACTUATOR and sid in sent:
+                t, value = sent.pop(sid)
+                if m.result == mavutil.mavlink.MAV_RESULT_ACCEPTED:
+                    out.setdefault(sid, []).append((t - wall_minus_mono, value > PUMP_ON))
+        elif m.command == mavutil.mavlink.MAV_CMD_DO_SET_ACTUATOR:
+            sent[m.target_system] = (m._timestamp, float(m.param1))
+    return out
+
+
+def pump_state(t: np.ndarray, switches: list[tuple[float, bool]]) -> np.ndarray:
+    """The pump's state at times ``t`` from its switch times (off before the first)."""
+    if not switches:
+        return np.zeros(len(t), dtype=bool)
+    ts = np.array([s[0] for s in switches])
+    on = np.array([s[1] for s in switches])
+    k = np.searchsorted(ts, t, side="right") - 1
+    return np.where(k >= 0, on[np.clip(k, 0, None)], False)
+
+
+def truth_figures(plan: Plan, region: Any, tracks: list[np.ndarray]) -> dict[str, float]:
+    """Cross-track, height spread and coverage of true tracks (rows t, x, y, h, pump on)."""
+    cov = LiveCoverage.from_plan(plan, region)
+    xt: list[np.ndarray] = []
+    dh: list[np.ndarray] = []
+    for i, tr in enumerate(tracks):
+        tr = tr[np.argsort(tr[:, 0], kind="stable")]
+        on = tr[:, 4] > 0.5
+        cov.add_many(i, tr[:, 0], tr[:, 1:3], on, on_plan=False)
+        if on.any():
+            path = shapely.LineString(plan.drones[i].trajectory().position[:, :2])
+            xt.append(shapely.distance(path, shapely.points(tr[on, 1:3])))
+            dh.append(tr[on, 3] - plan.params.spray_height)
+    c = cov.coverage()
+    d = np.concatenate(xt) if xt else np.array([np.nan])
+    h = np.concatenate(dh) if dh else np.array([np.nan])
+    return {
+        "xt_p50": float(np.percentile(d, 50)),
+        "xt_p95": float(np.percentile(d, 95)),
+        "xt_max": float(d.max()),
+        "h_std": float(np.std(h)),
+        "h_p95": float(np.percentile(np.abs(h), 95)),
+        "missed_truth": c.missed_pct,
+        "over_truth": c.over_sprayed_pct,
+    }
+
+
+# -- one flight --------------------------------------------------------------------------------
+
+
+@contextmanager
+def px4_service(root: Path, work: Path, home: tuple[float, float], backend: str) -> Iterator[Any]:
+    sitl = Px4Sitl(root, work / "px4", 5, *home, params=PX4_PARAMS)
+    gcs = None
+    try:
+        sitl.start()
+        gcs = Px4Gcs(Px4Fleet(sitl), work, ())
+        yield gcs, gcs.fleet
+    finally:
+        if gcs is not None:
+            gcs.stop_server()
+        sitl.stop()
+
+
+@contextmanager
+def sim_service(work: Path, home: tuple[float, float], speedup: float) -> Iterator[Any]:
+    cfg = FleetConfig(
+        count=5,
+        base_port=find_free_base(5),
+        local_base_port=None,
+        boot=BootTiming.fast(),
+        speedup=speedup,
+        home_lat=home[0],
+        home_lon=home[1],
+        spacing=HOME_SPACING_M,
+    )
+    fleet = RemoteFleet(cfg).start()
+    gcs = None
+    try:
+        gcs = Px4Gcs(fleet, work, ())  # its REST helpers serve a simulated fleet as well
+        yield gcs, fleet
+    finally:
+        if gcs is not None:
+            gcs.stop_server()
+        fleet.stop()
+
+
+def fly(
+    platform: str, control: str, args: argparse.Namespace, body: dict[str, Any], work: Path
+) -> dict[str, Any]:
+    """Fly the field on ``platform`` ("px4" or "sim") in ``control`` mode; its figures."""
+    lon0, lat0 = body["local"]["origin"]["lon"], body["local"]["origin"]["lat"]
+    frame = LocalFrame(lon0, lat0)
+    wall_minus_mono = time.time() - time.monotonic()
+    ctx = (
+        px4_service(args.px4_root, work, (lat0, lon0), args.backend)
+        if platform == "px4"
+        else sim_service(work, (lat0, lon0), args.sim_speedup)
+    )
+    with ctx as (gcs, fleet):
+        gcs.settings = gcs.settings.model_copy(update={
+            "default_backend": args.backend,
+            "tracking_allowance_m": TRACKING_ALLOWANCE_M,
+            "drone_half_span_m": HALF_SPAN_M,
+        })  # fmt: skip
+        gcs.start_server()
+        gcs.wait_connected(timeout=90.0)
+        truth = SimTruth(fleet, frame) if platform == "sim" else None
+        params = {"drones": 5, "application_rate_l_ha": args.rate}
+        mission_body = {"control": control, "tank_fill_l": args.tank_fill}
+        _, plan_out, mission = gcs.create_mission(body, params, mission_body)
+        plan = Plan.model_validate_json(gcs.http.get(f"/api/v1/plans/{plan_out['id']}/full").text)
+        t0 = time.monotonic()
+        if truth is not None:
+            truth.__enter__()
+        try:
+            gcs.post(f"/missions/{mission['id']}/start", status=202)
+            final = gcs.wait_final(mission["id"], args.timeout)
+        finally:
+            if truth is not None:
+                truth.__exit__()
+        report = gcs.get(f"/missions/{mission['id']}/report")
+        if platform == "px4":
+            switches = pump_switches(Path(final["tlog_path"]), wall_minus_mono)
+            tracks = []
+            for i, tr in enumerate(fleet.tracks(frame)):
+                tr = tr[tr[:, 0] >= t0]
+                tr[:, 4] = pump_state(tr[:, 0], switches.get(i + 1, []))
+                tracks.append(tr)
+        else:
+            assert truth is not None
+            tracks = [np.column_stack([t[:, :4], t[:, 4] > PUMP_ON]) for t in truth.tracks()]
+    raw = args.raw_dir / f"{platform}_{control}"
+    raw.mkdir(parents=True, exist_ok=True)  # the flight's data, to re-measure without re-flying
+    np.savez_compressed(raw / "tracks.npz", *tracks)
+    (raw / "report.json").write_text(json.dumps({"final": final, "report": report}))
+    (raw / "plan.json").write_text(plan.model_dump_json())
+    field = field_from_spec(body)
+    out = truth_figures(plan, field.sprayable(), tracks)
+    dev = report.get("spray_deviation") or report.get("deviation") or {}
+    out.update(
+        state=final["state"],
+        missed_est=report.get("missed_pct"),
+        over_est=report.get("over_sprayed_pct"),
+        dev_max_est=dev.get("max_m"),
+        op_time=report.get("operation_time_s"),
+        clearance=plan.params.apf.clearance,
+    )
+    return out
+
+
+# -- the table ---------------------------------------------------------------------------------
+
+
+def ratio(sim: Any, px4: Any) -> tuple[str, bool | None]:
+    if not isinstance(sim, float | int) or not isinstance(px4, float | int) or px4 == 0:
+        return "—", None
+    r = sim / px4
+    return f"{r:.2f}", 1.0 / FACTOR <= r <= FACTOR
+
+
+def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
+    lines = []
+    for control, by in results.items():
+        px4, sim = by.get("px4", {}), by.get("sim", {})
+        states = [str(x.get("state", "not flown"))[:90] for x in (px4, sim)]
+        lines += [
+            f"\n{control} control (PX4: {states[0]}; gcs.sim: {states[1]})",
+            f"{'figure':<26} {'PX4 SITL':>10} {'gcs.sim':>10} {'sim/PX4':>8}  within 1.5×",
+        ]
+        for key, label, unit in FIGURES:
+            p, s = px4.get(key), sim.get(key)
+            r, ok = ratio(s, p)
+            fp = f"{p:.2f}" if isinstance(p, float | int) else "—"
+            fs = f"{s:.2f}" if isinstance(s, float | int) else "—"
+            met = "—" if ok is None else ("yes" if ok else "no")
+            lines.append(f"{label + ' [' + unit + ']':<26} {fp:>10} {fs:>10} {r:>8}  {met}")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--field", default=str(ROOT / "examples" / "paper_field.json"))
+    ap.add_argument("--modes", nargs="+", default=["trajectory", "smc"])
+    ap.add_argument("--backend", default="pymavlink", choices=["pymavlink", "mavsdk"])
+    ap.add_argument("--sim-speedup", type=float, default=2.0)
+    ap.add_argument("--rate", type=float, default=25.0, help="application rate [l/ha]")
+    ap.add_argument("--tank-fill", type=float, default=10.0, help="tank fill per drone [l]")
+    ap.add_argument("--timeout", type=float, default=900.0, help="per flight [s]")
+    ap.add_argument("--platforms", nargs="+", default=["px4", "sim"])
+    ap.add_argument("--raw-dir", type=Path, default=Path(tempfile.gettempdir()) / "px4_vs_sim")
+    args = ap.parse_args()
+    args.px4_root, why = find_px4_sitl(ROOT)
+    platforms = list(args.platforms)
+    if args.px4_root is None and "px4" in platforms:
+        print(f"PX4 not flown: {why}")
+        platforms.remove("px4")
+    body = json.loads(Path(args.field).read_text())
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    for control in args.modes:
+        for platform in platforms:
+            with tempfile.TemporaryDirectory(prefix=f"px4_vs_sim_{platform}_") as tmp:
+                t = time.monotonic()
+                try:
+                    fig = fly(platform, control, args, body, Path(tmp))
+                except Exception as e:  # the other flights still fly
+                    traceback.print_exc()
+                    fig = {"state": f"not measured: {type(e).__name__}: {e}"}
+                took = time.monotonic() - t
+                print(f"{control} on {platform}: {fig['state']} ({took:.0f} s)", flush=True)
+            results.setdefault(control, {})[platform] = fig
+    print(f"\nfield {Path(args.field).name}, backend {args.backend}, gcs.sim at "
+          f"{args.sim_speedup:g}×; coverage and cross-track from the truth")  # fmt: skip
+    print(table(results))
+    print("RESULT " + json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
