@@ -64,8 +64,8 @@ from gcs.planning.field_spec import field_from_spec  # noqa: E402
 from gcs.planning.plan import Plan  # noqa: E402
 from gcs.sim import BootTiming, FleetConfig  # noqa: E402
 from gcs.sim.ports import find_free_base  # noqa: E402
+from gcs.sim.process import RemoteFleet  # noqa: E402
 from gcs.sim.px4_sitl import Px4Sitl, find_px4_sitl  # noqa: E402
-from tests.api.conftest import RemoteFleet  # noqa: E402
 from tests.px4.conftest import (  # noqa: E402
     HALF_SPAN_M,
     PX4_PARAMS,

@@ -24,7 +24,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import httpx
@@ -35,7 +34,7 @@ from gcs.api.app import create_app
 from gcs.config import Settings, VehicleSpec
 from gcs.sim import BootTiming, FleetConfig, SimFleet
 from gcs.sim.ports import find_free_base
-from gcs.sim.process import SimProcess
+from gcs.sim.process import RemoteFleet
 
 SPEEDUP = 3.0
 OPERATOR = {"X-API-Key": "op-key"}
@@ -60,63 +59,6 @@ def poll(fn: Callable[[], Any], timeout: float, what: str, every: float = 0.2) -
         if time.monotonic() > deadline:
             raise TimeoutError(f"{what}: not within {timeout} s (last: {last!r})")
         time.sleep(every)
-
-
-class RemoteFleet:
-    """A :class:`SimFleet` run by ``python -m gcs.sim`` in a child process, with the surface
-    the tests use of an in-process one: ``config``, ``endpoints``, ``snapshot()`` and ``now``
-    (over the simulator's control interface), ``stop()``, ``error``, ``overruns``."""
-
-    def __init__(self, cfg: FleetConfig) -> None:
-        self.config = cfg
-        self.error: BaseException | None = None
-        self.overruns = 0  # not reported across the process (sim_pace's speed-up still is)
-        self._now = 0.0
-        self._lock = threading.Lock()
-        args = ["--vehicles", str(cfg.count), "--base-port", str(cfg.base_port),
-                "--local-base-port", "0", "--speedup", repr(cfg.speedup), "--boot", "fast",
-                "--control-port", "0", "--home", f"{cfg.home_lat!r},{cfg.home_lon!r}",
-                "--spacing", repr(cfg.spacing)]  # fmt: skip
-        args += ["--report-tank"] if cfg.report_tank else []
-        self.sim = SimProcess(args)
-        self._control: Any = None
-        self.endpoints: list[SimpleNamespace] = []
-
-    def start(self) -> RemoteFleet:
-        self.sim.start()
-        try:
-            self.endpoints = [SimpleNamespace(**ep) for ep in self.sim.endpoints]
-            self._control = self.sim.control()
-            for i, snap in enumerate(self.snapshot()):  # the child's homes are the config's
-                lat, lon = self.config.home_of(i)
-                assert abs(snap["lat"] - lat) < 1e-6 and abs(snap["lon"] - lon) < 1e-6, (i, snap)
-        except BaseException:
-            self.stop()
-            raise
-        return self
-
-    @property
-    def now(self) -> float:
-        return self._now
-
-    def snapshot(self) -> list[dict[str, Any]]:
-        with self._lock:  # one request at a time on the control connection
-            reply = self._control.call("status")
-        self._now = float(reply["t"])
-        return list(reply["vehicles"])
-
-    def refill(
-        self, vehicle: int | None = None, tank_l: float | None = None, battery: float | None = None
-    ) -> None:
-        with self._lock:
-            self._control.call("refill", vehicle=vehicle, tank_l=tank_l, battery=battery)
-
-    def stop(self) -> None:
-        if self._control is not None:
-            self._control.close()
-            self._control = None
-        if self.sim.stop() not in (0, None):
-            self.error = RuntimeError("the simulator process did not stop cleanly")
 
 
 class LiveGcs:

@@ -1,6 +1,6 @@
-"""Fixtures for the dashboard's browser tests: five ``gcs.sim`` vehicles, the API serving
-``web/`` on a free loopback port (uvicorn in a thread, restartable), and Debian's headless
-Chromium driven by Playwright (sync API).
+"""Fixtures for the dashboard's browser tests: five ``gcs.sim`` vehicles (in a child
+process), the API serving ``web/`` on a free loopback port (uvicorn in a thread, restartable),
+and Debian's headless Chromium driven by Playwright (sync API).
 
 The tests skip, saying why, when ``/usr/bin/chromium`` or ``web/node_modules`` is missing
 (``make chromium`` / ``make web`` install them; ``make test`` does both).
@@ -55,15 +55,18 @@ def _free_tcp_port() -> int:
 
 @pytest.fixture(scope="module")
 def fleet() -> Iterator[Any]:
-    """Five simulated PX4 vehicles at 3× speed (fast boot, free UDP ports)."""
-    from gcs.sim import BootTiming, FleetConfig, SimFleet
+    """Five simulated PX4 vehicles at 3× speed (fast boot, free UDP ports) in a child
+    process: in this one they took the service's GIL and stalled its stream into PX4's
+    offboard-loss failsafe (0.66 s without a setpoint, 2 s of simulated time)."""
+    from gcs.sim import BootTiming, FleetConfig
     from gcs.sim.ports import find_free_base
+    from gcs.sim.process import RemoteFleet
 
     base = find_free_base(5)
     cfg = FleetConfig(
         count=5, base_port=base, local_base_port=None, boot=BootTiming.fast(), speedup=3.0
     )
-    f = SimFleet(cfg).start()
+    f = RemoteFleet(cfg).start()
     yield f
     f.stop()
     assert f.error is None, f"simulator loop failed: {f.error!r}"
