@@ -127,7 +127,10 @@ class MissionService(ObserveMixin, ReflyMixin, TanksMixin):
 
     def mission_config(self, overrides: dict[str, Any]) -> MissionConfig:
         base = {"rate_hz": self.settings.rate_hz, "time_scale": self.settings.time_scale}
-        return MissionConfig(**{**base, **overrides})
+        try:
+            return MissionConfig(**{**base, **overrides})
+        except ValueError as e:
+            raise ServiceError(422, f"mission config: {e}") from e
 
     async def start_mission(
         self,
