@@ -1,13 +1,4 @@
-"""The mission's choices: :class:`MissionConfig` (times in wall seconds unless said otherwise).
-
-The stream's rate. ``rate_hz`` ticks per wall second fly ``rate_hz / time_scale`` ticks per
-second of mission time (the vehicles' own time). Position setpoints tolerate a slow stream (the
-autopilot's controller closes the loop); the SMC closes it here, on telemetry, and needs
-``SMC_MIN_RATE_HZ`` of mission time: at 10 Hz of mission time (20 Hz at gcs.sim's 2×) it
-rocked a drone ±35° in pitch to 9.7 m/s within two seconds of the plan's start. So in ``smc``
-the stream runs at ``max(rate_hz, SMC_MIN_RATE_HZ × time_scale)`` wall Hz, and a mission whose
-speed-up would need more than ``STREAM_MAX_HZ`` is refused, naming it.
-"""
+"""The mission's choices: :class:`MissionConfig` (times in wall seconds unless said otherwise)."""
 
 from __future__ import annotations
 
@@ -19,8 +10,6 @@ from gcs.control.model import VehicleParams
 from gcs.vehicle.autopilot import FailsafeChoice
 
 ControlMode = Literal["trajectory", "smc"]
-SMC_MIN_RATE_HZ = 40.0  # ticks per second of mission time the SMC's loop needs
-STREAM_MAX_HZ = 150.0  # wall: the fastest the stream runs (5 vehicles, one event loop)
 
 
 @dataclass(frozen=True)
@@ -80,23 +69,3 @@ class MissionConfig:
     refly_target_missed_pct: float | None = None
     refly_max_rounds: int = 2
     refly_min_area_m2: float = 1.0  # smaller missed regions are left
-
-    def __post_init__(self) -> None:
-        if self.rate_hz <= 0 or self.time_scale <= 0:
-            raise ValueError(
-                f"rate_hz {self.rate_hz:g} and time_scale {self.time_scale:g} must be positive"
-            )
-        if self.control == "smc" and SMC_MIN_RATE_HZ * self.time_scale > STREAM_MAX_HZ:
-            raise ValueError(
-                f"control smc needs {SMC_MIN_RATE_HZ:g} Hz of mission time, "
-                f"{SMC_MIN_RATE_HZ * self.time_scale:g} Hz at time_scale {self.time_scale:g}: "
-                f"over the stream's {STREAM_MAX_HZ:g} Hz; fly it at time_scale ≤ "
-                f"{STREAM_MAX_HZ / SMC_MIN_RATE_HZ:g}"
-            )
-
-    @property
-    def stream_hz(self) -> float:
-        """The stream's ticks per wall second (module docstring)."""
-        if self.control == "smc":
-            return max(self.rate_hz, SMC_MIN_RATE_HZ * self.time_scale)
-        return self.rate_hz

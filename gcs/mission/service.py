@@ -127,10 +127,7 @@ class MissionService(ObserveMixin, ReflyMixin, TanksMixin):
 
     def mission_config(self, overrides: dict[str, Any]) -> MissionConfig:
         base = {"rate_hz": self.settings.rate_hz, "time_scale": self.settings.time_scale}
-        try:
-            return MissionConfig(**{**base, **overrides})
-        except ValueError as e:
-            raise ServiceError(422, f"mission config: {e}") from e
+        return MissionConfig(**{**base, **overrides})
 
     async def start_mission(
         self,

@@ -20,8 +20,7 @@ local frame is assumed (DESIGN §3); plan z is height above each vehicle's home 
 one per vehicle, mass from the tank level in telemetry) runs on live telemetry (position in the
 plan frame, ENU velocity) each tick and sends ``SET_ATTITUDE_TARGET`` (quaternion FRD→NED,
 thrust normalised by ``vehicle.max_thrust``, which must be the airframe's true maximum); take-
-off, transit and the descent stay position setpoints. The stream runs at
-:attr:`MissionConfig.stream_hz`: in ``smc`` at least ``SMC_MIN_RATE_HZ`` of mission time.
+off, transit and the descent stay position setpoints. Run it at ≥ 40 Hz of mission time.
 """
 
 from __future__ import annotations
@@ -104,7 +103,7 @@ class StreamMixin:
 
     async def _stream(self) -> None:
         loop = asyncio.get_running_loop()
-        dt = 1.0 / self.cfg.stream_hz
+        dt = 1.0 / self.cfg.rate_hz
         t0 = loop.time()
         k = 0
         while not self.finished:
@@ -161,7 +160,7 @@ class StreamMixin:
         if ctrl is None:
             ctrl = self._smc[i] = SMCController(self.cfg.vehicle, self._gains, True)
         prev = self._smc_t.get(i)
-        dt = 1.0 / self.cfg.stream_hz * self.cfg.time_scale if prev is None else tau - prev
+        dt = 1.0 / self.cfg.rate_hz * self.cfg.time_scale if prev is None else tau - prev
         self._smc_t[i] = tau
         times = np.full(self.n, tau)
         ref = self.sampler.sample(times)

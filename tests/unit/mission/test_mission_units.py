@@ -79,16 +79,3 @@ def test_fallback_mission_keeps_route_and_pump_segments() -> None:
     assert math.dist((first_x, first_y), tr.position[0, :2]) < 0.05
     assert math.dist((last_x, last_y), tr.position[-1, :2]) < 0.05
     assert all(it.z == pytest.approx(plan.params.spray_height, abs=0.5) for it in wps)
-
-
-def test_the_smc_stream_keeps_its_rate_in_mission_time() -> None:
-    from gcs.mission.config import SMC_MIN_RATE_HZ, MissionConfig
-
-    assert MissionConfig(rate_hz=20.0, time_scale=2.0).stream_hz == 20.0  # position setpoints
-    smc = MissionConfig(rate_hz=20.0, time_scale=2.0, control="smc")
-    assert smc.stream_hz == 2.0 * SMC_MIN_RATE_HZ  # 20 Hz wall would be 10 Hz of mission time
-    assert MissionConfig(rate_hz=50.0, time_scale=1.0, control="smc").stream_hz == 50.0
-    with pytest.raises(ValueError, match=r"control smc needs 40 Hz of mission time.*time_scale"):
-        MissionConfig(time_scale=10.0, control="smc")
-    with pytest.raises(ValueError, match="must be positive"):
-        MissionConfig(rate_hz=0.0)

@@ -314,7 +314,7 @@ def test_smc_mode_streams_attitude_and_thrust_while_spraying() -> None:
     for link in links:
         link.tracker.update(velocity_enu=(0.0, 0.0, 0.0))
     cfg = MissionConfig(
-        time_scale=3.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50, control="smc"
+        time_scale=10.0, takeoff_stagger_s=0.0, transit_speed=20.0, rate_hz=50, control="smc"
     )
     rt = MissionRuntime(plan, links, cfg)
 
