@@ -126,7 +126,11 @@ class MissionService(ObserveMixin, ReflyMixin, TanksMixin):
         return {v: mid for mid, am in self.active.items() for v in am.vehicle_ids}
 
     def mission_config(self, overrides: dict[str, Any]) -> MissionConfig:
-        base = {"rate_hz": self.settings.rate_hz, "time_scale": self.settings.time_scale}
+        base = {
+            "rate_hz": self.settings.rate_hz,
+            "time_scale": self.settings.time_scale,
+            "drone_half_span_m": self.settings.drone_half_span_m,
+        }
         return MissionConfig(**{**base, **overrides})
 
     async def start_mission(

@@ -84,15 +84,24 @@ class StreamMixin:
         """Everything after a passed :meth:`preflight`: take-off to the last landing."""
         first = self.cohorts[0]
         await self._launch(first)
-        if not any(self.runs[i].phase == Phase.TRANSIT for i in first.members):
+        flying = any(self.runs[i].phase == Phase.TRANSIT for i in first.members)
+        up = [
+            i for i in first.members if self.links[i].state().armed or self.links[i].state().in_air
+        ]
+        if not flying and not up:
             raise RuntimeError("no vehicle got airborne")
         loop = asyncio.get_running_loop()
         self._t_base = loop.time()
         try:
+            # nobody flies the plan, but one that failed in the air (a take-off short of its
+            # layer) is kept commanded by the stream's watch until it is down
             await self._stream()
         finally:
             for t in list(self._tasks):
                 t.cancel()
+        if not flying:
+            self._event(None, f"no vehicle got airborne: {up}, up when they failed, are down")
+            raise RuntimeError("no vehicle got airborne")
         return self.summary()
 
     def _start_stream(self, i: int, now: float) -> None:

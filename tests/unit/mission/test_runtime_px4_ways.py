@@ -15,6 +15,7 @@ import asyncio
 import time
 
 import numpy as np
+import pytest
 import shapely
 from shapely.geometry import box
 
@@ -87,6 +88,18 @@ def test_a_takeoff_short_of_its_layer_fails_and_the_vehicle_is_sent_home() -> No
     # its share is left unflown: a breakpoint the mission reports (it ends incomplete)
     (left,) = rt.left()
     assert left["vehicle"] == 0 and left["reason"].startswith("failed: take-off did not reach")
+
+
+def test_when_every_take_off_fails_in_the_air_each_is_kept_commanded_until_down() -> None:
+    links = [AirLink(1, 0.0, takeoff_to=2.5), AirLink(2, 5.0, takeoff_to=2.5)]
+    links[1].rtl_holds = 1  # its first return is lost: with nobody streamed, sent home again
+    cfg = MissionConfig(**FAST, takeoff_timeout_s=0.5, home_retry_s=0.3)
+    rt = MissionRuntime(two_drone_plan(), links, cfg)
+    with pytest.raises(RuntimeError, match="no vehicle got airborne"):
+        asyncio.run(asyncio.wait_for(rt.run(), 60))
+    assert [r.phase for r in rt.runs] == [Phase.FAILED, Phase.FAILED]
+    assert links[1].calls.count("RTL") == 2, links[1].calls
+    assert not any(link.state().armed or link.state().in_air for link in links)
 
 
 def test_a_refused_rtl_lands_and_an_abort_reaches_a_failed_vehicle() -> None:
@@ -191,9 +204,39 @@ def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
     asyncio.run(go())
     guard = [e for e in rt.events if e[2].startswith("guard:")]
     assert guard and guard[0][1] == 0 and "tree 0's footprint" in guard[0][2], rt.events
-    # it tripped with room to brake from 3 m/s at 2.5 m/s² (1.8 m), not at the footprint
-    assert 1.8 < nearest < 2.6, nearest
+    # it tripped with room for its rotor tips (0.75 m from its centre) to brake from 3 m/s
+    # at 2.5 m/s² (1.8 m), not at the footprint
+    span = cfg.drone_half_span_m
+    assert span == 0.75 and 1.8 + span < nearest < 2.6 + span, nearest
     assert "HOLD" in links[1].calls  # everyone holds, not only the stray one
+
+
+def test_the_guard_holds_everyone_before_two_vehicles_come_near() -> None:
+    plan = two_drone_plan()
+    links = [StrayLink(1, 0.0, speed=6.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(**{**FAST, "time_scale": 2.0})
+    rt = MissionRuntime(plan, links, cfg)
+    nearest = np.inf
+
+    async def go() -> None:
+        nonlocal nearest
+        task = asyncio.create_task(rt.run())
+        await wait_for(lambda: rt.stage == "plan" and rt.tau > 1.0, 10, "spraying")
+        while not rt.paused and not task.done():
+            a, b = (np.array(link.tracker.snapshot().enu[:2]) for link in links)
+            links[0].stray_to = b  # it chases its neighbour
+            nearest = min(nearest, float(np.linalg.norm(a - b)))
+            await asyncio.sleep(0.01)
+        assert rt.paused, "the guard never tripped"
+        rt.abort()
+        await asyncio.wait_for(task, 30)
+
+    asyncio.run(go())
+    guard = [e for e in rt.events if e[2].startswith("guard:")]
+    assert guard and "from vehicle" in guard[0][2], rt.events
+    # held while they were still more than guard_separation_m apart, the stray closing fast
+    assert nearest > cfg.guard_separation_m, nearest
+    assert "HOLD" in links[1].calls
 
 
 class SlowTakeoffLink(AirLink):
