@@ -1,6 +1,8 @@
 """Initial schema: fields, obstacles, plans, missions, mission_vehicles, events,
 vehicle_states, coverage_snapshots (see :mod:`gcs.store.models`).
 
+One helper a table creates it and its indexes; :func:`upgrade` calls them parents first.
+
 Revision ID: 0001
 Revises:
 Create Date: 2025-01-01
@@ -24,7 +26,7 @@ ID = sa.String(36)
 LOG_ID = sa.BigInteger().with_variant(sa.Integer(), "sqlite")
 
 
-def upgrade() -> None:
+def _create_fields() -> None:
     op.create_table(
         "fields",
         sa.Column("id", ID, nullable=False),
@@ -37,6 +39,9 @@ def upgrade() -> None:
         sa.Column("geojson", sa.JSON(), nullable=False),
         sa.PrimaryKeyConstraint("id", name="pk_fields"),
     )
+
+
+def _create_obstacles() -> None:
     op.create_table(
         "obstacles",
         sa.Column("id", ID, nullable=False),
@@ -51,6 +56,9 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name="pk_obstacles"),
     )
     op.create_index("ix_obstacles_field_id", "obstacles", ["field_id"])
+
+
+def _create_plans() -> None:
     op.create_table(
         "plans",
         sa.Column("id", ID, nullable=False),
@@ -65,6 +73,9 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id", name="pk_plans"),
     )
     op.create_index("ix_plans_field_id", "plans", ["field_id"])
+
+
+def _create_missions() -> None:
     op.create_table(
         "missions",
         sa.Column("id", ID, nullable=False),
@@ -85,6 +96,9 @@ def upgrade() -> None:
     )
     op.create_index("ix_missions_plan_id", "missions", ["plan_id"])
     op.create_index("ix_missions_state", "missions", ["state"])
+
+
+def _create_mission_vehicles() -> None:
     op.create_table(
         "mission_vehicles",
         sa.Column("mission_id", ID, nullable=False),
@@ -101,6 +115,9 @@ def upgrade() -> None:
         ),
         sa.PrimaryKeyConstraint("mission_id", "index", name="pk_mission_vehicles"),
     )
+
+
+def _create_events() -> None:
     op.create_table(
         "events",
         sa.Column("id", LOG_ID, autoincrement=True, nullable=False),
@@ -120,6 +137,9 @@ def upgrade() -> None:
         sqlite_autoincrement=True,
     )
     op.create_index("ix_events_mission_id_id", "events", ["mission_id", "id"])
+
+
+def _create_vehicle_states() -> None:
     op.create_table(
         "vehicle_states",
         sa.Column("vehicle_id", sa.String(64), nullable=False),
@@ -127,6 +147,9 @@ def upgrade() -> None:
         sa.Column("state", sa.JSON(), nullable=False),
         sa.PrimaryKeyConstraint("vehicle_id", name="pk_vehicle_states"),
     )
+
+
+def _create_coverage_snapshots() -> None:
     op.create_table(
         "coverage_snapshots",
         sa.Column("id", LOG_ID, autoincrement=True, nullable=False),
@@ -146,6 +169,18 @@ def upgrade() -> None:
     op.create_index(
         "ix_coverage_snapshots_mission_id_id", "coverage_snapshots", ["mission_id", "id"]
     )
+
+
+def upgrade() -> None:
+    """Create the tables, each with its indexes, a parent before the tables that refer to it."""
+    _create_fields()
+    _create_obstacles()
+    _create_plans()
+    _create_missions()
+    _create_mission_vehicles()
+    _create_events()
+    _create_vehicle_states()
+    _create_coverage_snapshots()
 
 
 def downgrade() -> None:
