@@ -3,7 +3,10 @@
 - :mod:`.models`: the tables (schema in its docstring);
 - :mod:`.db`: engines (SQLite pragmas, WAL, BEGIN IMMEDIATE) and :func:`migrate`;
 - :mod:`.repo`: :class:`Store`, the only API the service uses; it returns frozen records
-  (:mod:`.records`) and raises :class:`StoreError` subclasses (:mod:`.errors`);
+  (:mod:`.records`) and raises :class:`StoreError` subclasses (:mod:`.errors`). Its methods
+  come from one mixin an aggregate: :mod:`.fields` (and obstacles), :mod:`.plans`,
+  :mod:`.missions` (vehicles, breakpoints, interrupted missions), :mod:`.events`,
+  :mod:`.vehicle_states`, :mod:`.coverage`, over :mod:`.base` (the transaction, shared checks);
 - ``migrations/``: Alembic scripts, shipped inside the package.
 
 SQLite file by default (embedded), PostgreSQL by URL.

@@ -24,9 +24,9 @@ Choices, all for portability between embedded SQLite and PostgreSQL: generic ``J
 JSONB), string ids, ``BIGINT`` log ids that are SQLite's ``INTEGER`` rowid alias there (so they
 autoincrement on both), ``sqlite_autoincrement`` on the logs so an id is never reused (a cursor
 stays valid), and a naming convention so every constraint has a stable name for Alembic.
-Vocabularies (mission states, event kinds) are checked in :mod:`gcs.store.repo`, not by CHECK
-constraints, so adding a word needs no migration. Missions RESTRICT the deletion of their plan:
-they are the record of what was flown.
+Vocabularies (mission states, event kinds) are checked in :mod:`gcs.store.missions` and
+:mod:`gcs.store.events`, not by CHECK constraints, so adding a word needs no migration.
+Missions RESTRICT the deletion of their plan: they are the record of what was flown.
 """
 
 from __future__ import annotations
