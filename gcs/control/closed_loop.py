@@ -14,6 +14,11 @@ Before t₀ the drones fly ``settle_time`` seconds on the reference extended bac
 at the start, or cruise into it), so that they start the mission trimmed in the wind as a
 real drone would after take-off; nothing of that lead-in enters the figures.
 
+In the code: ``_Clock`` has the two rates and the tick counts, ``_Flight.command`` is the
+motion loop, ``_Flight.physics`` the inner loop, ``_Flight.settle`` the lead-in and
+``_Flight.fly`` the mission's ticks; ``_Records`` keeps what is recorded, ``_Stats`` the
+running figures, ``_path_figures`` the path deviation after the flight.
+
 The controllers see the true state (no estimator noise) and the true tank level, but not the
 mass step, the true J or the wind. Both controllers meet identical air for a given
 :class:`DisturbanceConfig` (the disturbance process depends on time and seed only).
@@ -41,7 +46,7 @@ import numpy as np
 
 from gcs.control.allocation import acceleration_to_thrust_attitude
 from gcs.control.disturbances import DisturbanceConfig, Disturbances, disturbance_bounds
-from gcs.control.model import VehicleParams, VehicleState, step
+from gcs.control.model import Environment, VehicleParams, VehicleState, step
 from gcs.control.pid import PIDController, PIDGains
 from gcs.control.setpoints import ReferenceBatch, ReferenceSampler, feedforward_acceleration
 from gcs.control.smc import MotionOutput, SMCController, SMCGains
@@ -172,16 +177,12 @@ def path_deviation(
     return out
 
 
-def simulate(trajectories: Sequence[Trajectory], config: SimConfig | None = None) -> SimResult:
-    """Fly all trajectories closed-loop (see the module docstring); deterministic."""
-    cfg = config or SimConfig()
-    trajectories = list(trajectories)
-    n = len(trajectories)
-    sampler = ReferenceSampler(trajectories)
+def _controller(
+    cfg: SimConfig, trajectories: Sequence[Trajectory]
+) -> SMCController | PIDController:
+    """The configured controller on the nominal vehicle; the SMC's bounds D_v, D_ω from the
+    disturbance config if asked (and the mass error when there is no mass feed-forward)."""
     nominal = cfg.vehicle
-    plant = nominal.with_inertia_error(cfg.disturbance.inertia_error)
-    dist = Disturbances(cfg.disturbance, n)
-
     if cfg.controller == "smc":
         gains = cfg.smc_gains
         if cfg.smc_bounds_from_disturbance:
@@ -192,154 +193,299 @@ def simulate(trajectories: Sequence[Trajectory], config: SimConfig | None = None
                 excess = nominal.full_mass / nominal.dry_mass - 1.0
                 d_v = d_v + excess * np.array([2.0, 2.0, 9.81])
             gains = gains.with_bounds(d_v, d_w)
-        ctrl: SMCController | PIDController = SMCController(nominal, gains, cfg.mass_feedforward)
-    elif cfg.controller == "pid":
-        ctrl = PIDController(nominal, cfg.pid_gains, cfg.mass_feedforward, n=n)
-    else:
-        raise ValueError(f"unknown controller {cfg.controller!r}")
+        return SMCController(nominal, gains, cfg.mass_feedforward)
+    if cfg.controller == "pid":
+        return PIDController(nominal, cfg.pid_gains, cfg.mass_feedforward, n=len(trajectories))
+    raise ValueError(f"unknown controller {cfg.controller!r}")
 
-    preview, ff_window = ctrl.gains.preview, ctrl.gains.ff_window
-    t0 = sampler.t_start
-    duration = cfg.duration if cfg.duration is not None else sampler.t_end - t0
-    dt_motion = 1.0 / cfg.motion_rate_hz
-    n_inner = max(round(dt_motion / cfg.dt), 1)
-    dt = dt_motion / n_inner
-    n_ticks = int(np.floor(duration / dt_motion + 1e-9)) + 1
-    n_rec = (n_ticks + cfg.record_every - 1) // cfg.record_every
 
-    n_lead = round(cfg.settle_time / dt_motion)
+@dataclass(frozen=True)
+class _Clock:
+    """The loop's times: ``n_ticks`` motion ticks of ``dt_motion`` from ``t0`` (after
+    ``n_lead`` lead-in ticks), each ``n_inner`` physics steps of ``dt``; ``n_rec`` recorded."""
+
+    t0: float
+    dt_motion: float
+    n_inner: int
+    dt: float
+    n_ticks: int
+    n_lead: int
+    n_rec: int
+
+    @classmethod
+    def of(cls, cfg: SimConfig, sampler: ReferenceSampler) -> _Clock:
+        t0 = sampler.t_start
+        duration = cfg.duration if cfg.duration is not None else sampler.t_end - t0
+        dt_motion = 1.0 / cfg.motion_rate_hz
+        n_inner = max(round(dt_motion / cfg.dt), 1)
+        n_ticks = int(np.floor(duration / dt_motion + 1e-9)) + 1
+        return cls(
+            t0=t0,
+            dt_motion=dt_motion,
+            n_inner=n_inner,
+            dt=dt_motion / n_inner,
+            n_ticks=n_ticks,
+            n_lead=round(cfg.settle_time / dt_motion),
+            n_rec=(n_ticks + cfg.record_every - 1) // cfg.record_every,
+        )
+
+
+class _Records:
+    """The recorded motion ticks (every ``every``-th) and, when that decimates, every tick's
+    flown point for the path deviation."""
+
+    def __init__(self, n: int, clock: _Clock, every: int) -> None:
+        n_rec = clock.n_rec
+        self.every = every
+        self.arrays = {
+            "position": np.empty((n, n_rec, 3)),
+            "velocity": np.empty((n, n_rec, 3)),
+            "attitude": np.empty((n, n_rec, 3)),
+            "reference": np.empty((n, n_rec, 3)),
+            "thrust": np.empty((n, n_rec)),
+            "mass": np.empty((n, n_rec)),
+            "tank_l": np.empty((n, n_rec)),
+            "battery_wh": np.empty((n, n_rec)),
+            "spray": np.empty((n, n_rec), dtype=bool),
+            "tracking_error": np.empty((n, n_rec)),
+        }
+        self.t = np.empty(n_rec)
+        self.flown = np.empty((n, clock.n_ticks, 3)) if every > 1 else None
+
+    def tick(
+        self,
+        k: int,
+        t: float,
+        p: np.ndarray,
+        v: np.ndarray,
+        state: VehicleState,
+        ref: ReferenceBatch,
+        thrust: np.ndarray,
+        mass: np.ndarray,
+        err: np.ndarray,
+    ) -> None:
+        """Motion tick k: its flown point, and all of it on a recorded tick."""
+        if self.flown is not None:
+            self.flown[:, k] = p
+        if k % self.every != 0:
+            return
+        j = k // self.every
+        rec = self.arrays
+        self.t[j] = t
+        rec["position"][:, j] = p
+        rec["velocity"][:, j] = v
+        rec["attitude"][:, j] = state.att
+        rec["reference"][:, j] = ref.position
+        rec["thrust"][:, j] = thrust
+        rec["mass"][:, j] = mass
+        rec["tank_l"][:, j] = state.tank_l
+        rec["battery_wh"][:, j] = state.battery_wh
+        rec["spray"][:, j] = ref.spray
+        rec["tracking_error"][:, j] = err
+
+    def trim(self, n_ticks: int) -> None:
+        """Keep the first ``n_ticks`` motion ticks (a run that stopped early)."""
+        n_kept = (n_ticks - 1) // self.every + 1
+        if n_kept < len(self.t):
+            self.arrays = {key: val[:, :n_kept] for key, val in self.arrays.items()}
+            self.t = self.t[:n_kept]
+            if self.flown is not None:
+                self.flown = self.flown[:, :n_ticks]
+
+    def flown_points(self) -> np.ndarray:
+        """(N, ticks, 3) every motion tick's flown point."""
+        return self.flown if self.flown is not None else self.arrays["position"]
+
+
+class _Stats:
+    """The running figures over the ticks at or after ``stats_from``."""
+
+    def __init__(self, n: int) -> None:
+        self.err_max = np.zeros(n)
+        self.err_sq = np.zeros(n)
+        self.n_stat = 0
+        self.rate_sq = np.zeros(n)
+        self.n_rate = 0
+        self.tilt_max = np.zeros(n)
+        self.thrust_max = np.zeros(n)
+        self.torque_max = np.zeros((n, 3))
+        self.prev_thrust: np.ndarray | None = None
+
+    def tick(
+        self,
+        err: np.ndarray,
+        thrust: np.ndarray,
+        att: np.ndarray,
+        dt_motion: float,
+        counted: bool,
+    ) -> None:
+        """One motion tick: error, thrust rate, tilt and thrust if ``counted``."""
+        if counted:
+            self.err_max = np.maximum(self.err_max, err)
+            self.err_sq += err * err
+            self.n_stat += 1
+            if self.prev_thrust is not None:
+                self.rate_sq += ((thrust - self.prev_thrust) / dt_motion) ** 2
+                self.n_rate += 1
+            tilt = np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1, 1))
+            self.tilt_max = np.maximum(self.tilt_max, tilt)
+            self.thrust_max = np.maximum(self.thrust_max, thrust)
+        self.prev_thrust = thrust
+
+    def torque(self, torque: np.ndarray) -> None:
+        self.torque_max = np.maximum(self.torque_max, np.abs(torque))
+
+
+class _Flight:
+    """The two loops of the module docstring over one clock, controller, air and plant."""
+
+    def __init__(
+        self,
+        cfg: SimConfig,
+        sampler: ReferenceSampler,
+        ctrl: SMCController | PIDController,
+        dist: Disturbances,
+        plant: VehicleParams,
+        clock: _Clock,
+    ) -> None:
+        self.cfg, self.sampler, self.ctrl, self.dist = cfg, sampler, ctrl, dist
+        self.plant, self.clock = plant, clock
+
+    def command(
+        self, state: VehicleState, t: float
+    ) -> tuple[ReferenceBatch, np.ndarray, np.ndarray, np.ndarray]:
+        """The motion loop at t: reference, flown p and v, the clipped thrust command."""
+        sampler, ctrl, dt_motion = self.sampler, self.ctrl, self.clock.dt_motion
+        ref = _lead_in(sampler, t)
+        gains = ctrl.gains
+        a_ff = feedforward_acceleration(
+            lambda tt: _lead_in(sampler, tt), t, gains.preview, gains.ff_window
+        )
+        p, v = state.p.copy(), state.v.copy()
+        cmd = ctrl.motion(p, v, ref.position, ref.velocity, a_ff, ref.yaw, state.tank_l, dt_motion)
+        if isinstance(cmd, MotionOutput):
+            cmd = cmd.command
+        return ref, p, v, np.clip(cmd.thrust, 0.0, self.cfg.vehicle.max_thrust)
+
+    def physics(
+        self,
+        state: VehicleState,
+        thrust: np.ndarray,
+        t: float,
+        spray: np.ndarray | bool,
+        stats: _Stats | None = None,
+    ) -> tuple[VehicleState, Environment]:
+        """The attitude loop and the model over one motion tick from t (torques into
+        ``stats`` if given); the state after it and the air of its last step."""
+        ctrl, dt = self.ctrl, self.clock.dt
+        for i in range(self.clock.n_inner):
+            env = self.dist.sample(t + i * dt)
+            torque = ctrl.attitude(state.att, state.omega, dt)
+            if stats is not None:
+                stats.torque(torque)
+            state = step(state, thrust, torque, dt, self.plant, env, spray)
+        return state, env
+
+    def settle(self, state: VehicleState) -> VehicleState:
+        """The lead-in ticks before t₀: flown, but no figures and no records."""
+        c = self.clock
+        for k in range(-c.n_lead, 0):
+            t = c.t0 + k * c.dt_motion
+            _, _, _, thrust = self.command(state, t)
+            state, _ = self.physics(state, thrust, t, False)
+        return state
+
+    def fly(self, state: VehicleState, rec: _Records, stats: _Stats) -> tuple[int, bool]:
+        """The mission's ticks from t₀; (motion ticks flown, diverged)."""
+        c, cfg = self.clock, self.cfg
+        mass_offset = np.zeros(len(self.sampler.trajectories))  # the air's, since the last tick
+        for k in range(c.n_ticks):
+            t = c.t0 + k * c.dt_motion
+            ref, p, v, thrust = self.command(state, t)
+            err = np.linalg.norm(p - ref.position, axis=1)
+            counted = t - c.t0 >= cfg.stats_from - 1e-9
+            stats.tick(err, thrust, state.att, c.dt_motion, counted)
+            diverged = (
+                cfg.abort_error is not None and bool(np.any(err > cfg.abort_error))
+            ) or not np.all(np.isfinite(p))
+            mass = cfg.vehicle.mass(state.tank_l) + mass_offset
+            rec.tick(k, t, p, v, state, ref, thrust, mass, err)
+            if diverged:
+                return k + 1, True
+            if k == c.n_ticks - 1:
+                break
+            state, env = self.physics(state, thrust, t, ref.spray, stats if counted else None)
+            mass_offset = env.mass_offset
+        return c.n_ticks, False
+
+
+def _path_figures(
+    trajectories: Sequence[Trajectory],
+    ticks_t: np.ndarray,
+    flown: np.ndarray,
+    cfg: SimConfig,
+    t0: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(max, RMS) per drone of the path deviation over the ticks at or after ``stats_from``."""
+    n = len(trajectories)
+    sel = ticks_t - t0 >= cfg.stats_from - 1e-9
+    pdev_max = np.zeros(n)
+    pdev_rms = np.zeros(n)
+    for i, tr in enumerate(trajectories):
+        d = path_deviation(ticks_t[sel], flown[i][sel], tr, cfg.path_window)
+        pdev_max[i] = d.max() if d.size else 0.0
+        pdev_rms[i] = np.sqrt(np.mean(d * d)) if d.size else 0.0
+    return pdev_max, pdev_rms
+
+
+def simulate(trajectories: Sequence[Trajectory], config: SimConfig | None = None) -> SimResult:
+    """Fly all trajectories closed-loop (see the module docstring); deterministic."""
+    cfg = config or SimConfig()
+    trajectories = list(trajectories)
+    n = len(trajectories)
+    sampler = ReferenceSampler(trajectories)
+    nominal = cfg.vehicle
+    plant = nominal.with_inertia_error(cfg.disturbance.inertia_error)
+    dist = Disturbances(cfg.disturbance, n)
+    ctrl = _controller(cfg, trajectories)
+    clock = _Clock.of(cfg, sampler)
     state = initial_state(
         trajectories,
         nominal,
         np.asarray(cfg.initial_offset),
         np.asarray(cfg.initial_velocity_offset),
-        lead_in=n_lead * dt_motion,
+        lead_in=clock.n_lead * clock.dt_motion,
     )
-    rec = {
-        "position": np.empty((n, n_rec, 3)),
-        "velocity": np.empty((n, n_rec, 3)),
-        "attitude": np.empty((n, n_rec, 3)),
-        "reference": np.empty((n, n_rec, 3)),
-        "thrust": np.empty((n, n_rec)),
-        "mass": np.empty((n, n_rec)),
-        "tank_l": np.empty((n, n_rec)),
-        "battery_wh": np.empty((n, n_rec)),
-        "spray": np.empty((n, n_rec), dtype=bool),
-        "tracking_error": np.empty((n, n_rec)),
-    }
-    t_rec = np.empty(n_rec)
-    err_max = np.zeros(n)
-    err_sq = np.zeros(n)
-    n_stat = 0
-    rate_sq = np.zeros(n)
-    n_rate = 0
-    tilt_max = np.zeros(n)
-    thrust_max = np.zeros(n)
-    torque_max = np.zeros((n, 3))
-    prev_thrust: np.ndarray | None = None
-    # Path deviation needs every motion tick's flown point, even when recording is decimated.
-    flown = np.empty((n, n_ticks, 3)) if cfg.record_every > 1 else None
-    mass_offset = np.zeros(n)
-    diverged = False
-
-    for k in range(-n_lead, n_ticks):
-        t = t0 + k * dt_motion
-        ref = _lead_in(sampler, t)
-        a_ff = feedforward_acceleration(lambda tt: _lead_in(sampler, tt), t, preview, ff_window)
-        p, v = state.p.copy(), state.v.copy()
-        cmd = ctrl.motion(p, v, ref.position, ref.velocity, a_ff, ref.yaw, state.tank_l, dt_motion)
-        if isinstance(cmd, MotionOutput):
-            cmd = cmd.command
-        thrust = np.clip(cmd.thrust, 0.0, nominal.max_thrust)
-
-        err = np.linalg.norm(p - ref.position, axis=1)
-        if k < 0:  # lead-in: fly, but no figures and no records
-            for i in range(n_inner):
-                env = dist.sample(t + i * dt)
-                torque = ctrl.attitude(state.att, state.omega, dt)
-                state = step(state, thrust, torque, dt, plant, env, False)
-            continue
-        if t - t0 >= cfg.stats_from - 1e-9:
-            err_max = np.maximum(err_max, err)
-            err_sq += err * err
-            n_stat += 1
-            if prev_thrust is not None:
-                rate_sq += ((thrust - prev_thrust) / dt_motion) ** 2
-                n_rate += 1
-            tilt = np.arccos(np.clip(np.cos(state.att[:, 0]) * np.cos(state.att[:, 1]), -1, 1))
-            tilt_max = np.maximum(tilt_max, tilt)
-            thrust_max = np.maximum(thrust_max, thrust)
-        prev_thrust = thrust
-        diverged = (
-            cfg.abort_error is not None and bool(np.any(err > cfg.abort_error))
-        ) or not np.all(np.isfinite(p))
-        if flown is not None:
-            flown[:, k] = p
-        if k % cfg.record_every == 0:
-            j = k // cfg.record_every
-            t_rec[j] = t
-            rec["position"][:, j] = p
-            rec["velocity"][:, j] = v
-            rec["attitude"][:, j] = state.att
-            rec["reference"][:, j] = ref.position
-            rec["thrust"][:, j] = thrust
-            rec["mass"][:, j] = nominal.mass(state.tank_l) + mass_offset
-            rec["tank_l"][:, j] = state.tank_l
-            rec["battery_wh"][:, j] = state.battery_wh
-            rec["spray"][:, j] = ref.spray
-            rec["tracking_error"][:, j] = err
-        if diverged:
-            n_ticks = k + 1
-            break
-        if k == n_ticks - 1:
-            break
-        for i in range(n_inner):
-            env = dist.sample(t + i * dt)
-            mass_offset = env.mass_offset
-            torque = ctrl.attitude(state.att, state.omega, dt)
-            if t - t0 >= cfg.stats_from - 1e-9:
-                torque_max = np.maximum(torque_max, np.abs(torque))
-            state = step(state, thrust, torque, dt, plant, env, ref.spray)
-
-    n_kept = (n_ticks - 1) // cfg.record_every + 1
-    if n_kept < n_rec:  # stopped early: trim the records
-        rec = {key: val[:, :n_kept] for key, val in rec.items()}
-        t_rec = t_rec[:n_kept]
-        if flown is not None:
-            flown = flown[:, :n_ticks]
-    rms = np.sqrt(err_sq / max(n_stat, 1))
-    # Path deviation against the planned polyline.
-    ticks_t = t0 + np.arange(n_ticks) * dt_motion
-    flown_all = flown if flown is not None else rec["position"]
-    sel = ticks_t - t0 >= cfg.stats_from - 1e-9
-    pdev_max = np.zeros(n)
-    pdev_rms = np.zeros(n)
-    for i, tr in enumerate(trajectories):
-        d = path_deviation(ticks_t[sel], flown_all[i][sel], tr, cfg.path_window)
-        pdev_max[i] = d.max() if d.size else 0.0
-        pdev_rms[i] = np.sqrt(np.mean(d * d)) if d.size else 0.0
-
+    flight = _Flight(cfg, sampler, ctrl, dist, plant, clock)
+    state = flight.settle(state)
+    rec = _Records(n, clock, cfg.record_every)
+    stats = _Stats(n)
+    n_ticks, diverged = flight.fly(state, rec, stats)
+    rec.trim(n_ticks)
+    ticks_t = clock.t0 + np.arange(n_ticks) * clock.dt_motion
+    pdev_max, pdev_rms = _path_figures(trajectories, ticks_t, rec.flown_points(), cfg, clock.t0)
+    r = rec.arrays
     return SimResult(
-        t=t_rec,
-        position=rec["position"],
-        velocity=rec["velocity"],
-        attitude=rec["attitude"],
-        reference=rec["reference"],
-        thrust=rec["thrust"],
-        mass=rec["mass"],
-        tank_l=rec["tank_l"],
-        battery_wh=rec["battery_wh"],
-        spray=rec["spray"],
-        tracking_error=rec["tracking_error"],
-        max_tracking_error=err_max,
-        rms_tracking_error=rms,
+        t=rec.t,
+        position=r["position"],
+        velocity=r["velocity"],
+        attitude=r["attitude"],
+        reference=r["reference"],
+        thrust=r["thrust"],
+        mass=r["mass"],
+        tank_l=r["tank_l"],
+        battery_wh=r["battery_wh"],
+        spray=r["spray"],
+        tracking_error=r["tracking_error"],
+        max_tracking_error=stats.err_max,
+        rms_tracking_error=np.sqrt(stats.err_sq / max(stats.n_stat, 1)),
         max_path_deviation=pdev_max,
         rms_path_deviation=pdev_rms,
-        thrust_rate_rms=np.sqrt(rate_sq / max(n_rate, 1)),
-        max_tilt=tilt_max,
-        max_thrust_cmd=thrust_max,
-        max_torque_cmd=torque_max,
-        sim_time=float((n_ticks - 1) * dt_motion),
+        thrust_rate_rms=np.sqrt(stats.rate_sq / max(stats.n_rate, 1)),
+        max_tilt=stats.tilt_max,
+        max_thrust_cmd=stats.thrust_max,
+        max_torque_cmd=stats.torque_max,
+        sim_time=float((n_ticks - 1) * clock.dt_motion),
         config=cfg,
         diverged=diverged,
     )
