@@ -178,12 +178,12 @@ class CommandsMixin:
             raise RuntimeError(f"vehicle {i} is {'lost' if r.lost else r.phase}, not landed")
         # A failed check raises PreflightError and leaves it landed, the breakpoint open.
         # an operator's request is answered at once: checks that fail now are said now
+        self._set_start(i, bp.mission_time)  # its transit (checked in preflight) ends there
         await self._preflight([i], on_fail=Phase.LANDED, wait_s=None if wait_launch else 1.0)
         del self.open_breakpoint[i]
         self._resuming[i] = bp  # until it is armed (a refused arming re-opens it)
         self.start_tau[i] = bp.mission_time
         self.delta[i] = np.nan
-        self._set_start(i, bp.mission_time)
         cohort = Cohort([i])
         self.cohorts.append(cohort)
         self.cohort_of[i] = cohort

@@ -7,7 +7,8 @@ by ``geofence_margin_m``; failsafe parameters from :class:`FailsafeChoice` throu
 autopilot's behaviour, with per-vehicle return altitudes) → ``takeoff`` (one vehicle every
 ``takeoff_stagger_s``, the highest layer first, each arms and climbs to its own transit
 altitude ``spray_height + transit_alt_extra + i × transit_alt_step``: altitude separation
-while the paths to the formation's slots cross; a vehicle that fails any phase in the air is
+while the paths to the formation's slots cross, all lifted together where a straight transit
+line would pass an obstacle taller than its layer; a vehicle that fails any phase in the air is
 sent home, pump off) → ``transit`` (offboard: a carrot moving at
 ``transit_speed`` to the first sample of its trajectory at transit altitude; when every live
 vehicle of the group is there, all descend to the plan's start; when all sit on it, within
@@ -38,6 +39,7 @@ import shapely
 from shapely.geometry import shape
 
 from gcs.mission.deconflict import Conflict, closest_approach
+from gcs.mission.failsafe import RTL_OBSTACLE_MARGIN_M
 from gcs.mission.preflight import PreflightError, PreflightFailure, check_vehicle
 from gcs.mission.state import TERMINAL, Phase
 from gcs.mission.tank import TANK_REPORT_WAIT_S
@@ -48,6 +50,7 @@ from gcs.vehicle.link import LinkError, VehicleLink
 # wall s a resume's preflight waits for the autopilot's pre-arm checks alone (PX4 reports
 # them again once disarmed, and again after the switch to Hold below)
 ARMABLE_SETTLE_S = 5.0
+TRANSIT_CLEARANCE_M = 1.0  # m: beyond the half-span, a transit line's berth round an obstacle
 WAIT_NOTE_S = 10.0  # mission s between "still waiting" events of an assembling cohort
 
 
@@ -123,6 +126,7 @@ class PhasesMixin:
                 # ("Resolve system health failures first"): Hold first
                 await self.links[i].set_mode(Mode.HOLD)
         self._prepare_tanks(vehicles)
+        self._lift_transit_over_obstacles(vehicles)
         loop = asyncio.get_running_loop()
         deadline = loop.time() + (self.cfg.preflight_timeout_s if wait_s is None else wait_s)
         settled = max(deadline, loop.time() + ARMABLE_SETTLE_S)
@@ -173,6 +177,33 @@ class PhasesMixin:
 
         await asyncio.gather(*(setup(i, self.links[i]) for i in vehicles))
         self._event(None, f"preflight passed for {list(vehicles)}; failsafes set, geofence up")
+
+    def _lift_transit_over_obstacles(self, vehicles: Sequence[int]) -> None:
+        """Each vehicle transits straight from over its home to over its start, at its layer.
+        Where that line passes an obstacle (within the half-span and ``TRANSIT_CLEARANCE_M``
+        of its footprint) whose top is less than ``RTL_OBSTACLE_MARGIN_M`` below the layer,
+        every layer of ``vehicles`` is lifted by the largest shortfall (their order and
+        spacing kept), with an event: the guard would otherwise hold the formation in transit
+        before a tower taller than its layers."""
+        if self._obstacles is None:
+            return
+        shapes, tops, names = self._obstacles
+        lift, why = 0.0, ""
+        for i in vehicles:
+            home = self.links[i].state().enu[:2]
+            if not all(math.isfinite(v) for v in home):
+                continue
+            line = shapely.LineString([home, self._start[i, :2]])
+            near = shapely.distance(shapes, line) < self.cfg.drone_half_span_m + TRANSIT_CLEARANCE_M
+            short = np.where(near, tops + RTL_OBSTACLE_MARGIN_M - self.transit_alt[i], 0.0)
+            k = int(np.argmax(short))
+            if short[k] > lift:
+                lift = float(short[k])
+                why = f"vehicle {i}'s line to its start passes {names[k]} ({tops[k]:g} m tall)"
+        if lift > 0.0:
+            for i in vehicles:
+                self.transit_alt[i] += lift
+            self._event(None, f"transit: {why}: the layers of {list(vehicles)} lifted {lift:.1f} m")
 
     def _sprayer_rate(self) -> tuple[float, float, float]:
         """For an autopilot's own sprayer: % of full flow per m/s (the target rate's, or full

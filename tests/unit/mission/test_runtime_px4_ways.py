@@ -239,6 +239,28 @@ def test_the_guard_holds_everyone_before_two_vehicles_come_near() -> None:
     assert "HOLD" in links[1].calls
 
 
+def test_transit_layers_are_lifted_over_a_tower_on_the_way_to_the_start() -> None:
+    plan = two_drone_plan()
+    links = [FakeLink(1, -40.0), FakeLink(2, -35.0)]  # homes 40 m west of the field
+    start = plan.drones[0].trajectory().position[0, :2]
+    mid = (np.array([-40.0, 0.0]) + start) / 2
+    tower = CircleObstacle(center=(float(mid[0]), float(mid[1])), radius=2.0, height=20.0)
+    rt = MissionRuntime(plan, links, MissionConfig(**FAST), obstacles=[tower])
+    before = list(rt.transit_alt)
+    asyncio.run(rt.preflight())
+    lift = rt.transit_alt[0] - before[0]
+    assert rt.transit_alt[0] >= 20.0 + 3.0 - 1e-9  # RTL_OBSTACLE_MARGIN_M above its top
+    assert np.allclose(np.diff(rt.transit_alt), np.diff(before)) and lift > 0  # order kept
+    texts = [e[2] for e in rt.events]
+    assert any("passes tree 0 (20 m tall)" in t and "lifted" in t for t in texts), texts
+    # a tower off every line lifts nothing
+    aside = CircleObstacle(center=(-20.0, 25.0), radius=2.0, height=20.0)
+    rt = MissionRuntime(plan, [FakeLink(1, -40.0), FakeLink(2, -35.0)], MissionConfig(**FAST),
+                        obstacles=[aside])  # fmt: skip
+    asyncio.run(rt.preflight())
+    assert rt.transit_alt == before
+
+
 class SlowTakeoffLink(AirLink):
     """A take-off command that takes its time to be answered (MAVSDK reads and may wait on
     MIS_TAKEOFF_ALT first); ``fail``: then refused, or the link stops answering."""
