@@ -203,6 +203,9 @@ class PhasesMixin:
         if lift > 0.0:
             for i in vehicles:
                 self.transit_alt[i] += lift
+            # the returns' lift (above the tallest top) counts from the lifted layers
+            tallest = float(tops.max()) + RTL_OBSTACLE_MARGIN_M
+            self._rtl_lift = max(0.0, tallest - min(self.transit_alt))
             self._event(None, f"transit: {why}: the layers of {list(vehicles)} lifted {lift:.1f} m")
 
     def _sprayer_rate(self) -> tuple[float, float, float]:

@@ -253,6 +253,7 @@ def test_transit_layers_are_lifted_over_a_tower_on_the_way_to_the_start() -> Non
     assert np.allclose(np.diff(rt.transit_alt), np.diff(before)) and lift > 0  # order kept
     texts = [e[2] for e in rt.events]
     assert any("passes tree 0 (20 m tall)" in t and "lifted" in t for t in texts), texts
+    assert rt._rtl_lift == 0.0  # its return, from the lifted layer, is above the top already
     # a tower off every line lifts nothing
     aside = CircleObstacle(center=(-20.0, 25.0), radius=2.0, height=20.0)
     rt = MissionRuntime(plan, [FakeLink(1, -40.0), FakeLink(2, -35.0)], MissionConfig(**FAST),
