@@ -20,6 +20,7 @@ import json
 import math
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
@@ -355,7 +356,8 @@ def earlier_sections(report: Path) -> dict[str, list[str]]:
         return {}
     lines = report.read_text().splitlines()
     measured = next((ln for ln in lines if ln.startswith("Measured on ")), "")
-    date = measured.split(", ")[-2] if measured.count(", ") >= 2 else "an earlier run"
+    found = re.search(r"\d{4}-\d{2}-\d{2}", measured)
+    date = found.group(0) if found else "an earlier run"
     out: dict[str, list[str]] = {}
     name = None
     for ln in lines:

@@ -15,7 +15,8 @@ SPEC.loader.exec_module(run_all)
 
 REPORT = """# Benchmark results
 
-Measured on 2 cores, Some CPU, Python 3.11.7, 2026-12-24, by `make bench` (1.0 min).
+Measured on 2 cores, Some CPU, Python 3.11.7, 2026-12-24, by `make bench` (9.4 min; load \
+average 1/5/15 min at the start 0.82 / 1.48 / 3.66, at the end 3.39 / 2.86 / 3.35).
 
 ## Summary
 
