@@ -5,9 +5,9 @@ pool), so the event loop that streams setpoints is never held by a request; hand
 command a flying mission are ``async`` (the runtime lives on the loop). Every write that
 belongs together is one store transaction: a refused request leaves nothing behind.
 
-Errors: a 4xx body is ``{"detail": "...", "location": "..."}``; ``location`` is the JSON path
-into the request body for field errors (``geometry.coordinates[0][3]``), FastAPI's own
-validation errors keep their list of ``loc``/``msg``. Bodies over ``max_body_bytes`` → 413.
+What the routes share lives beside this module: :mod:`.deps` (the state on ``app.state``,
+records or 404), :mod:`.views` (records as response models), :mod:`.errors` (``Problem``
+bodies, the error handlers, the body cap).
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import contextlib
 import json
 import logging
 import math
-import re
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -27,15 +26,23 @@ from typing import Annotated, Any
 import numpy as np
 from fastapi import APIRouter, FastAPI, HTTPException, Query, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, PlainTextResponse, Response
+from fastapi.responses import PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
-from shapely.geometry import LineString, MultiLineString, mapping
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from gcs.api.auth import check, require
+from gcs.api.deps import API, INT32_MAX, field_record, mission_record, plan_record, service, store
+from gcs.api.errors import (
+    ERRORS,
+    ERRORS_AS_JSON,
+    BodyLimit,
+    field_error,
+    http_error,
+    service_error,
+    store_error,
+    validation_error,
+)
 from gcs.api.schemas import (
-    DroneOut,
     EventOut,
     EventPage,
     FieldList,
@@ -43,13 +50,12 @@ from gcs.api.schemas import (
     MissionCreate,
     MissionOut,
     ObstacleOut,
-    Origin,
     PlanCreate,
     PlanOut,
-    Problem,
     TankFill,
     jsonable,
 )
+from gcs.api.views import field_out, mission_out, plan_out, rebuild_field
 from gcs.config import Settings
 from gcs.coverage.export import (
     DOSE_CLASSES,
@@ -70,71 +76,11 @@ from gcs.planning.plan import Plan, PlanParams
 from gcs.planning.plan_metrics import predict_coverage
 from gcs.planning.planner import plan_field
 from gcs.planning.planner import warm_up as warm_up_planner
-from gcs.store import FieldRecord, InUseError, InvalidValueError, MissionRecord, StoreError
+from gcs.store import MissionRecord, StoreError
 
 log = logging.getLogger(__name__)
 
-API = "/api/v1"
-INT32_MAX = 2**31 - 1  # offsets and ids past this overflow the database's integers
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
-ERRORS: dict[int | str, dict[str, Any]] = {
-    400: {"model": Problem},
-    401: {"model": Problem},
-    403: {"model": Problem},
-    404: {"model": Problem},
-    409: {"model": Problem},
-    413: {"model": Problem},
-    422: {"model": Problem},
-}
-ERRORS_AS_JSON: dict[int | str, dict[str, Any]] = {
-    code: {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/Problem"}}}}
-    for code in ERRORS
-}
-"""ERRORS for a route whose success is not JSON (FastAPI would declare them in its type)."""
-
-
-class BodyLimit:
-    """ASGI middleware: refuse a request body over ``limit`` bytes with 413 (declared length
-    or counted as a chunked body is read), before any handler parses it."""
-
-    def __init__(self, app: ASGIApp, limit: int) -> None:
-        self.app, self.limit = app, limit
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        headers = dict(scope.get("headers") or [])
-        length = headers.get(b"content-length")
-        too_big = JSONResponse(
-            {"detail": f"request body over {self.limit} bytes", "location": "body"}, 413
-        )
-        if length is not None and (not length.isdigit() or int(length) > self.limit):
-            await too_big(scope, receive, send)
-            return
-        # The whole body is read here first (at most ``limit`` bytes): a chunked body over the
-        # limit gets its 413 before any handler runs (raised inside a handler's body read,
-        # FastAPI would turn it into a 400 "error parsing the body").
-        chunks: list[bytes] = []
-        seen = 0
-        while True:
-            msg = await receive()
-            if msg["type"] != "http.request":  # the client went away
-                return
-            chunk = msg.get("body", b"")
-            seen += len(chunk)
-            if seen > self.limit:
-                await too_big(scope, receive, send)
-                return
-            chunks.append(chunk)
-            if not msg.get("more_body", False):
-                break
-        pending: list[Message] = [{"type": "http.request", "body": b"".join(chunks)}]
-
-        async def replay() -> Message:
-            return pending.pop() if pending else await receive()
-
-        await self.app(scope, replay, send)
 
 
 MAX_PLAN_SAMPLES = 2_000_000
@@ -148,76 +94,6 @@ def _plan_samples(fld: Field, p: PlanParams) -> float:
     minx, miny, maxx, maxy = fld.bounds
     across = float(np.hypot(maxx - minx, maxy - miny))
     return (fld.area / (p.swath - p.swath_overlap_m) + p.drones * across) / (p.speed * p.dt)
-
-
-def _field_error(e: FieldError) -> HTTPException:
-    return HTTPException(422, {"detail": f"{e.location}: {e.message}" if e.location else
-                               e.message, "location": e.location or "body"})  # fmt: skip
-
-
-def _rebuild(rec: FieldRecord, extra: list[dict[str, Any]] | None = None) -> Field:
-    """The planning Field of a stored field with its current obstacles."""
-    doc = json.loads(json.dumps(rec.geojson))
-    doc["properties"]["obstacles"] = [o.spec for o in rec.obstacles] + (extra or [])
-    return field_from_spec(doc)
-
-
-def _field_out(rec: FieldRecord) -> FieldOut:
-    fld = _rebuild(rec)
-    return FieldOut(
-        id=rec.id,
-        name=rec.name,
-        created_utc=rec.created_utc,
-        origin=Origin(lon=rec.origin[0], lat=rec.origin[1]),
-        area_m2=rec.area_m2,
-        sprayable_area_m2=float(fld.sprayable_area),
-        geojson={
-            **rec.geojson,
-            "properties": {
-                **rec.geojson.get("properties", {}),
-                "obstacles": [o.spec for o in rec.obstacles],
-            },
-        },
-        obstacles=[ObstacleOut(id=o.id, kind=o.kind, spec=o.spec) for o in rec.obstacles],
-    )
-
-
-def _drone_out(plan: Plan, i: int, step_s: float = 0.5) -> DroneOut:
-    d = plan.drones[i]
-    s = d.samples
-    t = np.asarray(s.t)
-    k = max(1, round(step_s / plan.params.dt))
-    idx = np.unique(np.r_[np.arange(0, len(t), k), len(t) - 1])
-    lon, lat = np.asarray(s.lon), np.asarray(s.lat)
-    path = mapping(LineString(np.column_stack([lon[idx], lat[idx]])))
-    spray = np.asarray(s.spray, bool)
-    parts = []
-    edges = np.flatnonzero(np.diff(np.r_[0, spray.astype(int), 0]))
-    for a, b in zip(edges[::2], edges[1::2], strict=True):
-        if b - a >= 2:
-            sub = np.unique(np.r_[np.arange(a, b, k), b - 1])
-            parts.append(np.column_stack([lon[sub], lat[sub]]))
-    return DroneOut(
-        index=d.index,
-        role=d.role,
-        path=jsonable(path),
-        spray=jsonable(mapping(MultiLineString(parts)))
-        if parts
-        else {"type": "MultiLineString", "coordinates": []},
-        spray_segments=d.spray_segments,
-        duration_s=float(t[-1] - t[0]),
-    )
-
-
-def _plan_out(pid: str, field_id: str, created: str, plan: Plan) -> PlanOut:
-    return PlanOut(
-        id=pid,
-        field_id=field_id,
-        created_utc=created,
-        params=plan.params.model_dump(mode="json"),
-        metrics=jsonable(plan.metrics.model_dump(mode="json")),
-        drones=[_drone_out(plan, i) for i in range(len(plan.drones))],
-    )
 
 
 def _tank_fills(body: MissionCreate, capacity: float | None) -> float | list[float | None] | None:
@@ -250,48 +126,6 @@ def _tank_fills(body: MissionCreate, capacity: float | None) -> float | list[flo
     if len(fills) != len(ids):
         raise bad("tank_fill_l", f"{len(fills)} fills for {len(ids)} vehicle ids")
     return [None if v is None else check(f"tank_fill_l.{k}", v) for k, v in enumerate(fills)]
-
-
-def _mission_out(rec: MissionRecord, service: MissionService) -> MissionOut:
-    am = service.active.get(rec.id)
-    vehicles = [
-        {"index": v.index, "vehicle_id": v.vehicle_id, "phase": v.phase, "lost": v.lost}
-        for v in rec.vehicles
-    ]
-    if am is not None:  # live phases, fresher than the store's 1 s sync
-        for v in vehicles:
-            r = am.runtime.runs[v["index"]]
-            v["phase"], v["lost"] = str(r.phase), r.lost
-    return MissionOut(
-        id=rec.id,
-        plan_id=rec.plan_id,
-        state=am.state if am is not None else rec.state,
-        created_utc=rec.created_utc,
-        started_utc=rec.started_utc,
-        ended_utc=rec.ended_utc,
-        vehicle_ids=list(rec.vehicle_ids),
-        config=rec.config,
-        vehicles=vehicles,  # type: ignore[arg-type]
-        breakpoints=list(rec.breakpoints),
-        flying=am is not None,
-        tlog_path=rec.tlog_path,
-        **_tank_views(rec, service, am),
-    )
-
-
-def _tank_views(rec: MissionRecord, service: MissionService, am: Any) -> dict[str, Any]:
-    """A mission's ``sorties`` and ``left``: live from the service while it flies, else the
-    report's (an ended mission) or the recorded progress's (sorties of an interrupted one)."""
-    if am is not None:
-        return {"sorties": service.sorties_of(am), "left": service.area_left(am)}
-    report = rec.report or {}
-    sorties = report.get("sorties")
-    if sorties is None:
-        recorded = [
-            b["sorties"] for b in rec.breakpoints if isinstance(b, dict) and b.get("sorties")
-        ]
-        sorties = recorded or None
-    return {"sorties": jsonable(sorties), "left": jsonable(report.get("left"))}
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -329,45 +163,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
 
-    @app.exception_handler(StarletteHTTPException)  # also FastAPI's own 400 and 405
-    async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
-        body = exc.detail if isinstance(exc.detail, dict) else {"detail": exc.detail}
-        if exc.status_code == 400:  # FastAPI's own: a body it cannot decode (not UTF-8)
-            body.setdefault("location", "body")
-        return JSONResponse(body, exc.status_code, headers=exc.headers)
-
-    @app.exception_handler(RequestValidationError)
-    async def validation_error(_: Request, exc: RequestValidationError) -> JSONResponse:
-        errs = jsonable([
-            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type")}
-            for e in exc.errors()
-        ])  # fmt: skip
-        # ``location`` is a path into the body like the field parser's (``params.speed``, not
-        # ``body.params.speed``); malformed JSON is about the body as a whole.
-        first = errs[0] if errs else {"loc": [], "type": None}
-        parts = [str(p) for p in first["loc"]]
-        if parts[:1] == ["body"]:
-            parts = [] if first["type"] == "json_invalid" else parts[1:]
-        loc = ".".join(parts) or "body"
-        return JSONResponse({"detail": errs, "location": loc}, 422)
-
-    @app.exception_handler(ServiceError)
-    async def service_error(_: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.message}, exc.status)
-
-    @app.exception_handler(StoreError)
-    async def store_error(_: Request, exc: StoreError) -> JSONResponse:
-        body: dict[str, Any] = {"detail": str(exc)}
-        # The store names the value it refused first: "name: longer than 200 characters".
-        if isinstance(exc, InvalidValueError) and (m := re.match(r"([\w.\[\]]+): ", str(exc))):
-            body["location"] = m.group(1)
-        return JSONResponse(body, 409 if isinstance(exc, InUseError) else 422)
-
-    def store(request: Request) -> Any:
-        return request.app.state.store
-
-    def service(request: Request) -> MissionService:
-        return request.app.state.service
+    app.add_exception_handler(StarletteHTTPException, http_error)  # also FastAPI's 400, 405
+    app.add_exception_handler(RequestValidationError, validation_error)
+    app.add_exception_handler(ServiceError, service_error)
+    app.add_exception_handler(StoreError, store_error)
 
     r = APIRouter(prefix=API)
 
@@ -377,7 +176,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             fld = field_from_spec(doc, max_area_m2=settings.max_field_area_m2)
         except FieldError as e:
-            raise _field_error(e) from None
+            raise field_error(e) from None
         geo = fld.to_geojson()
         obstacles = geo["properties"].pop("obstacles")
         rec = store(request).create_field(
@@ -388,7 +187,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             geojson=jsonable(geo),
             obstacles=obstacles,
         )
-        return _field_out(rec)
+        return field_out(rec)
 
     @r.post("/fields", status_code=201, dependencies=[require("create")], tags=["fields"])
     def create_field(request: Request, body: dict[str, Any]) -> FieldOut:
@@ -407,7 +206,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 # Geometry errors named at their KML place (Placemark 2: innerBoundaryIs 1).
                 field_from_kml(raw, max_area_m2=settings.max_field_area_m2)
             except FieldError as e:
-                raise _field_error(e) from None
+                raise field_error(e) from None
             return doc
 
         doc = await asyncio.to_thread(parse)
@@ -422,18 +221,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         offset: Annotated[int, Query(ge=0, le=INT32_MAX)] = 0,
     ) -> FieldList:
         st = store(request)
-        items = [_field_out(f) for f in st.list_fields(limit=limit, offset=offset)]
+        items = [field_out(f) for f in st.list_fields(limit=limit, offset=offset)]
         return FieldList(items=items, total=st.count_fields())
-
-    def _field(request: Request, field_id: str) -> FieldRecord:
-        rec = store(request).get_field(field_id)
-        if rec is None:
-            raise HTTPException(404, f"field {field_id!r} not found")
-        return rec
 
     @r.get("/fields/{field_id}", dependencies=[require("read")], tags=["fields"])
     def get_field(request: Request, field_id: str) -> FieldOut:
-        return _field_out(_field(request, field_id))
+        return field_out(field_record(request, field_id))
 
     @r.delete(
         "/fields/{field_id}", status_code=204, dependencies=[require("operate")], tags=["fields"]
@@ -451,9 +244,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     def add_obstacle(request: Request, field_id: str, body: dict[str, Any]) -> ObstacleOut:
         """An obstacle in the field's frame (lon/lat; radius and height in metres)."""
-        rec = _field(request, field_id)
+        rec = field_record(request, field_id)
         try:
-            fld = _rebuild(rec, [body])
+            fld = rebuild_field(rec, [body])
         except FieldError as e:
             mine = f"properties.obstacles[{len(rec.obstacles)}]"  # the body, in the rebuilt doc
             loc = e.location.removeprefix(mine).removeprefix(".") or "body"
@@ -469,18 +262,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         tags=["fields"],
     )
     def remove_obstacle(request: Request, field_id: str, obstacle_id: str) -> Response:
-        _field(request, field_id)
+        field_record(request, field_id)
         if not store(request).remove_obstacle(field_id, obstacle_id):
             raise HTTPException(404, f"obstacle {obstacle_id!r} not found on field {field_id!r}")
         return Response(status_code=204)
 
     # -- plans ---------------------------------------------------------------------------------
-
-    def _plan(request: Request, plan_id: str) -> tuple[Any, Plan]:
-        rec = store(request).get_plan(plan_id)
-        if rec is None:
-            raise HTTPException(404, f"plan {plan_id!r} not found")
-        return rec, Plan.model_validate(rec.body)
 
     @r.post("/plans", status_code=201, dependencies=[require("create")], tags=["plans"])
     def create_plan(request: Request, body: PlanCreate) -> PlanOut:
@@ -489,7 +276,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if rec is None:
             raise HTTPException(404, {"detail": f"field {body.field_id!r} not found",
                                       "location": "field_id"})  # fmt: skip
-        fld = _rebuild(rec)
+        fld = rebuild_field(rec)
         if (work := _plan_samples(fld, body.params)) > MAX_PLAN_SAMPLES:
             raise HTTPException(422, {
                 "detail": f"params: the plan would have about {work:,.0f} trajectory samples "
@@ -507,7 +294,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         prec = store(request).create_plan(
             rec.id, body.params.model_dump(mode="json"), metrics, jsonable(plan.model_dump())
         )
-        return _plan_out(prec.id, rec.id, prec.created_utc, plan)
+        return plan_out(prec.id, rec.id, prec.created_utc, plan)
 
     @r.get("/plans", dependencies=[require("read")], tags=["plans"])
     def list_plans(request: Request, field_id: str | None = None) -> list[dict[str, Any]]:
@@ -519,13 +306,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @r.get("/plans/{plan_id}", dependencies=[require("read")], tags=["plans"])
     def get_plan(request: Request, plan_id: str) -> PlanOut:
-        rec, plan = _plan(request, plan_id)
-        return _plan_out(rec.id, rec.field_id, rec.created_utc, plan)
+        rec, plan = plan_record(request, plan_id)
+        return plan_out(rec.id, rec.field_id, rec.created_utc, plan)
 
     @r.get("/plans/{plan_id}/full", dependencies=[require("read")], tags=["plans"])
     def get_plan_full(request: Request, plan_id: str) -> Response:
         """The whole plan (every drone's time-stamped samples), as ``gcs plan`` writes it."""
-        rec, _ = _plan(request, plan_id)
+        rec, _ = plan_record(request, plan_id)
         return Response(json.dumps(rec.body), media_type="application/json")
 
     def _drone(plan: Plan, drone: int) -> None:
@@ -536,7 +323,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
            tags=["plans"])  # fmt: skip
     def export_qgc(request: Request, plan_id: str, drone: int) -> Response:
         """One drone's lanes as a QGroundControl ``.plan`` file."""
-        _, plan = _plan(request, plan_id)
+        _, plan = plan_record(request, plan_id)
         _drone(plan, drone)
         body = json.dumps(jsonable(qgc_plan(plan, drone)), indent=1, allow_nan=False)
         return Response(
@@ -550,17 +337,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
            response_class=PlainTextResponse, responses=ERRORS_AS_JSON)  # fmt: skip
     def export_wpl(request: Request, plan_id: str, drone: int) -> PlainTextResponse:
         """One drone's lanes as a MAVLink mission (QGC WPL 110 text)."""
-        _, plan = _plan(request, plan_id)
+        _, plan = plan_record(request, plan_id)
         _drone(plan, drone)
         return PlainTextResponse(qgc_wpl(plan, drone))
 
     # -- missions ------------------------------------------------------------------------------
-
-    def _mission(request: Request, mission_id: str) -> MissionRecord:
-        rec = store(request).get_mission(mission_id)
-        if rec is None:
-            raise HTTPException(404, f"mission {mission_id!r} not found")
-        return rec
 
     @r.post("/missions", status_code=201, dependencies=[require("create")], tags=["missions"])
     def create_mission(request: Request, body: MissionCreate) -> MissionOut:
@@ -592,16 +373,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         config = body.model_dump(exclude={"plan_id", "vehicle_ids"})
         config["tank_fill_l"] = _tank_fills(body, capacity)
         rec = store(request).create_mission(body.plan_id, body.vehicle_ids, config)
-        return _mission_out(rec, service(request))
+        return mission_out(rec, service(request))
 
     @r.get("/missions", dependencies=[require("read")], tags=["missions"])
     def list_missions(request: Request, state: str | None = None) -> list[MissionOut]:
         svc = service(request)
-        return [_mission_out(m, svc) for m in store(request).list_missions(state=state)]
+        return [mission_out(m, svc) for m in store(request).list_missions(state=state)]
 
     @r.get("/missions/{mission_id}", dependencies=[require("read")], tags=["missions"])
     def get_mission(request: Request, mission_id: str) -> MissionOut:
-        return _mission_out(_mission(request, mission_id), service(request))
+        return mission_out(mission_record(request, mission_id), service(request))
 
     async def _start(request: Request, rec: MissionRecord, resume: bool) -> MissionOut:
         svc = service(request)
@@ -609,7 +390,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         prec = await asyncio.to_thread(st.get_plan, rec.plan_id)
         frec = await asyncio.to_thread(st.get_field, prec.field_id)
         plan = Plan.model_validate(prec.body)
-        fld = _rebuild(frec)
+        fld = rebuild_field(frec)
         start_at = None
         if resume:
             start_at = {
@@ -625,12 +406,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 raise ServiceError(409, f"vehicle {vid!r} is not configured on this service "
                                    "(GCS_VEHICLES): the mission cannot start")  # fmt: skip
         await svc.start_mission(rec.id, plan, fld, ids, rec.config, start_at=start_at)
-        return _mission_out(await asyncio.to_thread(st.get_mission, rec.id), svc)
+        return mission_out(await asyncio.to_thread(st.get_mission, rec.id), svc)
 
     @r.post("/missions/{mission_id}/start", status_code=202,
             dependencies=[require("operate")], tags=["missions"])  # fmt: skip
     async def start_mission(request: Request, mission_id: str) -> MissionOut:
-        rec = await asyncio.to_thread(_mission, request, mission_id)
+        rec = await asyncio.to_thread(mission_record, request, mission_id)
         if rec.state != "created" or mission_id in service(request).active:
             raise ServiceError(409, f"mission {mission_id} is {rec.state}: it can start once")
         return await _start(request, rec, resume=False)
@@ -638,7 +419,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @r.post("/missions/{mission_id}/pause", status_code=202,
             dependencies=[require("operate")], tags=["missions"])  # fmt: skip
     async def pause_mission(request: Request, mission_id: str) -> MissionOut:
-        await asyncio.to_thread(_mission, request, mission_id)  # unknown → 404, not 409
+        await asyncio.to_thread(mission_record, request, mission_id)  # unknown → 404, not 409
         await service(request).command(mission_id, "pause")
         return await asyncio.to_thread(get_mission, request, mission_id)
 
@@ -647,7 +428,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def resume_mission(request: Request, mission_id: str) -> MissionOut:
         """Resume a paused mission, or fly the rest of an interrupted one (service restart)
         from each vehicle's recorded progress."""
-        rec = await asyncio.to_thread(_mission, request, mission_id)
+        rec = await asyncio.to_thread(mission_record, request, mission_id)
         if rec.state == "interrupted" and mission_id not in service(request).active:
             return await _start(request, rec, resume=True)
         await service(request).command(mission_id, "resume")
@@ -657,7 +438,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             dependencies=[require("operate")], tags=["missions"])  # fmt: skip
     async def abort_mission(request: Request, mission_id: str) -> MissionOut:
         """Every vehicle returns home (RTL), pump off."""
-        await asyncio.to_thread(_mission, request, mission_id)
+        await asyncio.to_thread(mission_record, request, mission_id)
         await service(request).command(mission_id, "abort")
         return await asyncio.to_thread(get_mission, request, mission_id)
 
@@ -667,7 +448,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """Stop waiting for refills: the open breakpoints (vehicles home on a planned sortie
         or a dry tank) are given up, the vehicles still out fly on home, and the mission ends
         once all are down, ``incomplete`` with the area left where part is unflown."""
-        rec = await asyncio.to_thread(_mission, request, mission_id)
+        rec = await asyncio.to_thread(mission_record, request, mission_id)
         if rec.state == "interrupted" and mission_id not in service(request).active:
             await service(request).finish_interrupted(mission_id)
         else:
@@ -678,7 +459,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             dependencies=[require("operate")], tags=["missions"])  # fmt: skip
     async def rtl_vehicle(request: Request, mission_id: str, index: int) -> MissionOut:
         """One vehicle home; its breakpoint is recorded for a resume."""
-        await asyncio.to_thread(_mission, request, mission_id)
+        await asyncio.to_thread(mission_record, request, mission_id)
         await service(request).command(mission_id, "rtl", index)
         return await asyncio.to_thread(get_mission, request, mission_id)
 
@@ -687,7 +468,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def resume_vehicle(request: Request, mission_id: str, index: int) -> MissionOut:
         """A lost vehicle heard again is streamed again; a landed one with an open
         breakpoint (refilled) flies the rest of its share."""
-        await asyncio.to_thread(_mission, request, mission_id)
+        await asyncio.to_thread(mission_record, request, mission_id)
         await service(request).command(mission_id, "resume_vehicle", index)
         return await asyncio.to_thread(get_mission, request, mission_id)
 
@@ -698,7 +479,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         after: Annotated[int, Query(ge=0, le=INT32_MAX)] = 0,
         limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     ) -> EventPage:
-        _mission(request, mission_id)
+        mission_record(request, mission_id)
         items, nxt = store(request).list_events(mission_id, after_id=after, limit=limit)
         return EventPage(
             items=[EventOut(id=e.id, mission_id=e.mission_id, vehicle=e.vehicle, utc=e.utc,
@@ -709,7 +490,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # -- coverage ------------------------------------------------------------------------------
 
     def _coverage(request: Request, mission_id: str) -> tuple[LiveCoverage | None, MissionRecord]:
-        rec = _mission(request, mission_id)
+        rec = mission_record(request, mission_id)
         am = service(request).active.get(mission_id)
         if am is not None:
             return am.coverage, rec
@@ -722,7 +503,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         am = service(request).active.get(rec.id)
         if am is not None:
             return LocalFrame(am.plan.origin.lon, am.plan.origin.lat)
-        _, plan = _plan(request, rec.plan_id)
+        _, plan = plan_record(request, rec.plan_id)
         return LocalFrame(plan.origin.lon, plan.origin.lat)
 
     @r.get("/missions/{mission_id}/coverage", dependencies=[require("read")],
@@ -769,7 +550,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @r.get("/missions/{mission_id}/report", dependencies=[require("read")], tags=["coverage"])
     def mission_report(request: Request, mission_id: str) -> dict[str, Any]:
         """The paper's table for the flight, beside the plan's prediction and the paper."""
-        rec = _mission(request, mission_id)
+        rec = mission_record(request, mission_id)
         am = service(request).active.get(mission_id)
         report = service(request).report(am) if am is not None else rec.report
         if report is None:
