@@ -43,7 +43,7 @@ LON0, LAT0 = 114.65, 33.62
 FRAME = LocalFrame(LON0, LAT0)
 
 # Routes that fly or destroy: operator only. Every other /api/v1 route is open to farm-system
-# (reads, and the create endpoints). Keep in step with gcs.api.app.
+# (reads, and the create endpoints). Keep in step with the routers (gcs.api.routes_*).
 OPERATE: frozenset[tuple[str, str]] = frozenset(
     {
         ("DELETE", f"{API}/fields/{{field_id}}"),
