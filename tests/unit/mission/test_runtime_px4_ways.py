@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -179,29 +180,40 @@ class StrayLink(FakeLink):
         self._up(lat=float(lat), lon=float(lon), velocity_enu=(float(v[0]), float(v[1]), 0.0))
 
 
-def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
-    tree = CircleObstacle(center=(20.0, 15.0), radius=1.0, height=8.0)
-    plan = two_drone_plan((tree,))
-    links = [StrayLink(1, 0.0, speed=3.0), FakeLink(2, 5.0)]
-    cfg = MissionConfig(**{**FAST, "time_scale": 2.0})
-    rt = MissionRuntime(plan, links, cfg, obstacles=[tree])
-    disc = tree.footprint
+def flown_until_the_guard_holds(rt: MissionRuntime, stray: Callable[[], float]) -> float:
+    """Fly ``rt``; from τ = 1 s into the plan call ``stray()`` every 10 ms (it steers a stray
+    vehicle and says how near it is) until the guard pauses the mission, then abort. Returns
+    the least distance ``stray()`` said."""
     nearest = np.inf
 
     async def go() -> None:
         nonlocal nearest
         task = asyncio.create_task(rt.run())
         await wait_for(lambda: rt.stage == "plan" and rt.tau > 1.0, 10, "spraying")
-        links[0].stray_to = np.array(tree.center)
         while not rt.paused and not task.done():
-            s = links[0].tracker.snapshot()
-            nearest = min(nearest, shapely.distance(disc, shapely.Point(*s.enu[:2])))
+            nearest = min(nearest, stray())
             await asyncio.sleep(0.01)
         assert rt.paused, "the guard never tripped"
         rt.abort()
         await asyncio.wait_for(task, 30)
 
     asyncio.run(go())
+    return nearest
+
+
+def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
+    tree = CircleObstacle(center=(20.0, 15.0), radius=1.0, height=8.0)
+    plan = two_drone_plan((tree,))
+    links = [StrayLink(1, 0.0, speed=3.0), FakeLink(2, 5.0)]
+    cfg = MissionConfig(**{**FAST, "time_scale": 2.0})
+    rt = MissionRuntime(plan, links, cfg, obstacles=[tree])
+
+    def stray() -> float:
+        links[0].stray_to = np.array(tree.center)
+        s = links[0].tracker.snapshot()
+        return float(shapely.distance(tree.footprint, shapely.Point(*s.enu[:2])))
+
+    nearest = flown_until_the_guard_holds(rt, stray)
     guard = [e for e in rt.events if e[2].startswith("guard:")]
     assert guard and guard[0][1] == 0 and "tree 0's footprint" in guard[0][2], rt.events
     # it tripped with room for its rotor tips (0.75 m from its centre) to brake from 3 m/s
@@ -212,26 +224,16 @@ def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
 
 
 def test_the_guard_holds_everyone_before_two_vehicles_come_near() -> None:
-    plan = two_drone_plan()
     links = [StrayLink(1, 0.0, speed=6.0), FakeLink(2, 5.0)]
     cfg = MissionConfig(**{**FAST, "time_scale": 2.0})
-    rt = MissionRuntime(plan, links, cfg)
-    nearest = np.inf
+    rt = MissionRuntime(two_drone_plan(), links, cfg)
 
-    async def go() -> None:
-        nonlocal nearest
-        task = asyncio.create_task(rt.run())
-        await wait_for(lambda: rt.stage == "plan" and rt.tau > 1.0, 10, "spraying")
-        while not rt.paused and not task.done():
-            a, b = (np.array(link.tracker.snapshot().enu[:2]) for link in links)
-            links[0].stray_to = b  # it chases its neighbour
-            nearest = min(nearest, float(np.linalg.norm(a - b)))
-            await asyncio.sleep(0.01)
-        assert rt.paused, "the guard never tripped"
-        rt.abort()
-        await asyncio.wait_for(task, 30)
+    def stray() -> float:
+        a, b = (np.array(link.tracker.snapshot().enu[:2]) for link in links)
+        links[0].stray_to = b  # it chases its neighbour
+        return float(np.linalg.norm(a - b))
 
-    asyncio.run(go())
+    nearest = flown_until_the_guard_holds(rt, stray)
     guard = [e for e in rt.events if e[2].startswith("guard:")]
     assert guard and "from vehicle" in guard[0][2], rt.events
     # held while they were still more than guard_separation_m apart, the stray closing fast
