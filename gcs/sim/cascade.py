@@ -16,7 +16,9 @@ PX4 parameters MPC_*/MC_*, rate gains PX4's rescaled to this airframe's J)::
     Γ = J (K_ω (ω_sp − ω) + ∫K_ωi(ω_sp − ω) − K_ωd ω̇) + ω × Jω
 
 Anti-windup as PX4: the vertical integrator stops when the thrust saturates in the error's
-direction; the horizontal one uses tracking anti-windup with gain 2/K_v. ``m̂`` is a hover-thrust
+direction; the horizontal one uses tracking anti-windup with gain 2/K_v, each component also
+bounded by ``Gains.vel_int_max_xy`` (5 m/s² by default; PX4 has no such bound, and the PX4
+profile's linear drag needs ≈ 5 m/s² of it at 5 m/s, so there it is g). ``m̂`` is a hover-thrust
 estimate: the true mass (tank level) through a 2 s first-order lag — PX4's hover-thrust
 estimator, simplified. Attitude setpoints (SET_ATTITUDE_TARGET) bypass the first three lines
 with ``T = thrust · T_max``.
@@ -37,6 +39,7 @@ import numpy as np
 from gcs.control.model import GRAVITY, VehicleParams
 
 IDLE_THRUST_FRACTION = 0.05
+VEL_INT_MAX_XY = 5.0  # m/s²; PX4 bounds it only by its tracking anti-windup
 D_FILTER_HZ = 20.0
 
 
@@ -55,6 +58,7 @@ class Gains:
     thr_min: np.ndarray  # fraction of T_max
     att_p: np.ndarray  # (N, 3)
     rate_max: np.ndarray  # (N, 3) rad/s
+    vel_int_max_xy: np.ndarray  # (N,) m/s², bound of each horizontal integrator component
 
     @staticmethod
     def defaults(n: int, params: VehicleParams) -> Gains:
@@ -73,6 +77,7 @@ class Gains:
             thr_min=np.full(n, 0.12),
             att_p=rep((6.5, 6.5, 2.8)),
             rate_max=rep(tuple(np.radians([220.0, 220.0, 200.0]))),
+            vel_int_max_xy=np.full(n, VEL_INT_MAX_XY),
         )
 
 
@@ -185,7 +190,8 @@ class Cascade:
         ev[:, :2] -= (2.0 / np.maximum(g.vel_p[:, :2], 1e-6)) * (wanted - limited)
         grow = np.where(has_vel & armed_traj[:, None], g.vel_i * ev * dt, 0.0)
         self.vel_int = self.vel_int + grow
-        self.vel_int[:, :2] = np.clip(self.vel_int[:, :2], -5.0, 5.0)
+        lim = g.vel_int_max_xy[:, None]
+        self.vel_int[:, :2] = np.clip(self.vel_int[:, :2], -lim, lim)
         self.vel_int[:, 2] = np.clip(self.vel_int[:, 2], -GRAVITY, GRAVITY)
 
         # heading: explicit yaw, else integrate the yaw rate, else hold

@@ -8,10 +8,23 @@ each PX4 has its own local NED origin. MAVLink NED is produced at the edge.
 The control cascade (PX4's position, velocity, attitude and rate loops, and the mixer a
 failed motor goes through) is :mod:`gcs.sim.cascade`; here are its inputs and the world.
 
-Estimator. The controllers see ``p̂ = p + b`` and ``v̂ = v + n_v``: ``b`` a seeded Gauss–Markov
-bias (σ_h, σ_v, τ) standing for GNSS/baro error after EKF fusion (px4-wire.md: altitude wanders
-±0.5 m at rest), ``n_v`` a small white noise. Attitude and rates are exact. Raw GPS adds white
-noise on top (see :mod:`gcs.sim.telemetry`).
+Estimator. The controllers see ``p̂ = p + b + h₀ ẑ`` and ``v̂ = v + n_v``: ``b`` a seeded
+Gauss–Markov bias per axis, ``b_k+1 = a b_k + σ √(1 − a²) w_k`` with ``a = e^(−Δt/τ)`` (σ_h, τ
+horizontally; σ_v, τ_v vertically) standing for GNSS/baro error after EKF fusion (px4-wire.md:
+altitude wanders ±0.5 m at rest), a share ρ of its variance common to the fleet (its driving
+noise ``w = √(1−ρ) wᵢ + √ρ w_c``, so two vehicles' biases correlate by ρ: nearby GNSS
+receivers share most of their error, and PX4 SITL instances draw the very same sensor noise
+from an unseeded ``rand()``); ``h₀`` a constant height offset per vehicle, drawn once
+from N(0, σ_h0²) (PX4's baro offset at boot: a 10 m take-off settles at 9.3–9.7 m); ``n_v`` a
+small white noise. Attitude and rates are exact. Raw GPS adds white noise on top (see
+:mod:`gcs.sim.telemetry`). The controllers track the estimate, so the truth is off the
+setpoint by about −b: what the sprayed ground sees.
+
+Linear drag. ``linear_drag`` k [1/s] adds ``a = −k (v − w)`` on every axis (SIH's
+``D = −SIH_KDV·v`` per unit mass), applied after each model step as the exact decay of the
+air-relative velocity, ``v − w ← (v − w) e^(−kΔt)``, with the position moved by half the
+change times Δt (trapezoidal). The model's own drag is quadratic and small for this airframe;
+:mod:`gcs.sim.profiles` says why the PX4 profile needs this one.
 
 Ground. ``model.step`` has no ground; here a vehicle below z = 0 is put back on it. Touching
 down faster than 3 m/s or more than 60° tilted is a crash (motors stop). On the ground, with
@@ -73,10 +86,19 @@ class NoiseConfig:
     bias_tau: float = 20.0  # s
     vel_sigma: float = 0.02  # m/s, white
     gps_sigma: float = 0.3  # m, raw GPS white noise on top of the bias
+    bias_tau_v: float | None = None  # s, vertical bias correlation time (None: bias_tau)
+    height_offset: float = 0.0  # m, σ of the constant per-vehicle height offset h₀
+    bias_common: float = 0.0  # share ρ of the bias variance all vehicles have in common
 
     @staticmethod
     def none() -> NoiseConfig:
         return NoiseConfig(0.0, 0.0, 20.0, 0.0, 0.0)
+
+    @property
+    def taus(self) -> np.ndarray:
+        """(3,) correlation times of the bias per ENU axis."""
+        tv = self.bias_tau if self.bias_tau_v is None else self.bias_tau_v
+        return np.array([self.bias_tau, self.bias_tau, tv], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -112,6 +134,7 @@ class FleetPhysics(Cascade):
         wind: WindConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
+        linear_drag: float = 0.0,
     ) -> None:
         if mode not in ("full", "light"):
             raise ValueError(f"physics mode must be 'full' or 'light', not {mode!r}")
@@ -122,6 +145,7 @@ class FleetPhysics(Cascade):
         self.wind_cfg = wind or WindConfig()
         self.noise = noise or NoiseConfig()
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
+        self.linear_drag = float(linear_drag)
         att = np.zeros((n, 3))
         att[:, 2] = yaw
         self.state = VehicleState.create(
@@ -152,6 +176,10 @@ class FleetPhysics(Cascade):
         self.m_hat = params.mass(self.state.tank_l)
         # estimator
         self.bias = np.zeros((n, 3))
+        # its own stream, so the other draws are the same with or without it
+        h0 = np.random.default_rng(np.random.SeedSequence([seed, 0x4E16])).standard_normal(n)
+        self.height_offset = self.noise.height_offset * h0
+        self._common_rng = np.random.default_rng(np.random.SeedSequence([seed, 0xC033]))
         self.vel_noise = np.zeros((n, 3))
         self.est_p = np.zeros((n, 3))
         self.est_v = np.zeros((n, 3))
@@ -206,6 +234,8 @@ class FleetPhysics(Cascade):
 
     def _update_estimate(self) -> None:
         self.est_p = self.p + self.bias
+        if self.noise.height_offset:
+            self.est_p[:, 2] += self.height_offset
         self.est_v = self.v + self.vel_noise
 
     @property
@@ -272,11 +302,14 @@ class FleetPhysics(Cascade):
     def update_noise(self, dt: float) -> None:
         """Advance the estimator bias and velocity noise (called at the navigation rate)."""
         nz = self.noise
-        a = np.exp(-dt / nz.bias_tau) if nz.bias_tau > 0 else 0.0
+        taus = nz.taus
+        a = np.where(taus > 0, np.exp(-dt / np.where(taus > 0, taus, 1.0)), 0.0)
         sig = np.array([nz.pos_bias_h, nz.pos_bias_h, nz.pos_bias_v])
-        self.bias = a * self.bias + sig * np.sqrt(1.0 - a * a) * self.rng.standard_normal(
-            (self.n, 3)
-        )
+        w = self.rng.standard_normal((self.n, 3))
+        if nz.bias_common > 0.0:
+            rho = nz.bias_common
+            w = np.sqrt(1.0 - rho) * w + np.sqrt(rho) * self._common_rng.standard_normal(3)
+        self.bias = a * self.bias + sig * np.sqrt(1.0 - a * a) * w
         self.vel_noise = nz.vel_sigma * self.rng.standard_normal((self.n, 3))
         self._update_estimate()
 
@@ -335,11 +368,21 @@ class FleetPhysics(Cascade):
             self._cmd_thrust, self._cmd_torque = thrust, self._zero3
             new = self._light_step(thrust, rot_d, dt)
         self.state = new
+        if self.linear_drag > 0.0:
+            self._linear_drag(dt)
         self._consumables(dt)
         self._ground(dt, armed)
         self.accel = (self.v - v_before) / dt
         self._update_estimate()
         self.t += dt
+
+    def _linear_drag(self, dt: float) -> None:
+        """``v̇ = −k (v − w)`` over ``dt``, exactly, after the model's step (module docstring)."""
+        x = self.state.x
+        rel = x[:, 3:6] - self.wind()
+        dv = rel * (np.exp(-self.linear_drag * dt) - 1.0)
+        x[:, 3:6] += dv
+        x[:, 0:3] += (0.5 * dt) * dv
 
     def _env(self) -> Environment:
         return Environment(self.wind(), self._zero3, self._zero_n)
