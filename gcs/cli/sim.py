@@ -32,6 +32,7 @@ from gcs.sim.autopilot import BootTiming
 from gcs.sim.faults import FaultKind, FaultSpec
 from gcs.sim.fleet import FleetConfig, SimFleet
 from gcs.sim.physics import NoiseConfig, WindConfig
+from gcs.sim.profiles import PROFILES
 
 
 def _pair(text: str, what: str) -> tuple[float, float]:
@@ -125,6 +126,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-noise", action="store_true", help="exact estimator and GPS")
     p.add_argument(
+        "--profile",
+        choices=sorted(PROFILES),
+        default="default",
+        help="fidelity: default, or px4 (errs as PX4 SITL does: drag, estimator bias)",
+    )
+    p.add_argument(
         "--report-tank",
         action="store_true",
         help="send the tank level (NAMED_VALUE_FLOAT TANK_L); PX4 sends none, nor by default this",
@@ -187,7 +194,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         line_bearing_deg=args.line_bearing,
         heading_deg=args.heading,
         wind=wind,
-        noise=NoiseConfig.none() if args.no_noise else NoiseConfig(),
+        noise=NoiseConfig.none() if args.no_noise else None,
         boot=BootTiming.fast() if args.boot == "fast" else BootTiming(),
         seed=args.seed,
         speedup=args.speedup,
@@ -197,6 +204,7 @@ def config_from_args(args: argparse.Namespace) -> FleetConfig:
         faults=tuple(faults),
         control_port=args.control_port,
         report_tank=args.report_tank,
+        profile=args.profile,
     )
 
 

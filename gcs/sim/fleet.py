@@ -52,6 +52,7 @@ from gcs.geo import LocalFrame
 from gcs.sim.autopilot import Autopilot, BootTiming
 from gcs.sim.faults import FaultKind, FaultSpec
 from gcs.sim.physics import FleetPhysics, NoiseConfig, WindConfig
+from gcs.sim.profiles import profile
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,7 @@ class FleetConfig:
     line_bearing_deg: float = 90.0
     heading_deg: float = 0.0
     wind: WindConfig = field(default_factory=WindConfig)
-    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    noise: NoiseConfig | None = None  # None: the profile's
     boot: BootTiming = field(default_factory=BootTiming)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     seed: int = 0
@@ -88,6 +89,7 @@ class FleetConfig:
     faults: tuple[FaultSpec, ...] = ()
     control_port: int | None = None
     report_tank: bool = False  # NAMED_VALUE_FLOAT "TANK_L" (PX4 reports no tank level)
+    profile: str = "default"  # gcs.sim.profiles: "default" or "px4" (errs as PX4 SITL does)
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -98,6 +100,7 @@ class FleetConfig:
             raise ValueError(f"physics_rate_hz must be ≥ {NAV_RATE_HZ:g}")
         if self.telemetry not in ("px4", "light"):
             raise ValueError("telemetry must be 'px4' or 'light'")
+        profile(self.profile)
         last = self.base_port + self.first_instance + self.count - 1
         if self.base_port < 1 or last > 65535:
             raise ValueError("base_port + instance exceeds the UDP port range")
@@ -152,16 +155,20 @@ class SimFleet:
         self.dt = 1.0 / cfg.physics_rate_hz
         self.nav_every = max(1, round(cfg.physics_rate_hz / NAV_RATE_HZ))
         yaw_enu = np.pi / 2 - np.radians(cfg.heading_deg)
+        prof = profile(cfg.profile)
+        vehicle = prof.vehicle(cfg.vehicle)
         self.phys = FleetPhysics(
             n,
-            cfg.vehicle,
+            vehicle,
             yaw=yaw_enu,
             dt=self.dt,
             mode=cfg.physics,
             wind=cfg.wind,
-            noise=cfg.noise,
+            noise=prof.noise if cfg.noise is None else cfg.noise,
             seed=cfg.seed,
+            linear_drag=prof.linear_drag,
         )
+        self.phys.gains.vel_int_max_xy[:] = prof.vel_int_max_xy
         self.lock = threading.RLock()
         self._socks: list[socket.socket | None] = [None] * n
         self._steps = 0
@@ -181,7 +188,7 @@ class SimFleet:
                     home_lat=lat,
                     home_lon=lon,
                     origin_alt=cfg.home_alt,
-                    vehicle=cfg.vehicle,
+                    vehicle=vehicle,
                     boot=cfg.boot,
                     now=0.0,
                     send=self._sender(k),

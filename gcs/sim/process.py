@@ -107,6 +107,7 @@ class RemoteFleet:
                 "--control-port", "0", "--home", f"{cfg.home_lat!r},{cfg.home_lon!r}",
                 "--spacing", repr(cfg.spacing)]  # fmt: skip
         args += ["--report-tank"] if cfg.report_tank else []
+        args += ["--profile", cfg.profile, "--seed", str(cfg.seed)]
         self.sim = SimProcess(args)
         self._control: Any = None
         self.endpoints: list[SimpleNamespace] = []
