@@ -3,7 +3,8 @@
 The same field, plan parameters and mission body go through the real service (uvicorn, REST,
 SQLite) twice per control mode: once with five PX4 v1.16 SITL instances
 (:class:`gcs.sim.px4_sitl.Px4Sitl`, 1×, PX4's own clock) and once with five simulated
-vehicles (:mod:`gcs.sim` in a child process, ``--sim-speedup`` × real time), homes 3 m apart
+vehicles (:mod:`gcs.sim` in a child process, ``--sim-speedup`` × real time, fidelity profile
+``--sim-profile``, by default ``px4``: :mod:`gcs.sim.profiles`), homes 3 m apart
 east of the field's origin on both. For each flight, from the *truth* (PX4: its simulated
 state ``HIL_STATE_QUATERNION`` on the GCS link; ``gcs.sim``: its physics' true position), not
 from what the vehicles report:
@@ -27,6 +28,7 @@ Usage::
     python bench/px4_vs_sim.py                         # the paper's field, both modes
     python bench/px4_vs_sim.py --field examples/l_field_hole.json --modes smc
     python bench/px4_vs_sim.py --backend mavsdk --sim-speedup 1
+    python bench/px4_vs_sim.py --platforms sim --sim-profile default   # the kind simulator
 
 Needs PX4 SITL (``$GCS_PX4_SITL`` or ``../shared/px4-sitl``): without it, only the
 ``gcs.sim`` column is flown and the script says so. Takes ≈ 7 min per mode on PX4 (the
@@ -65,8 +67,10 @@ from gcs.planning.plan import Plan  # noqa: E402
 from gcs.sim import BootTiming, FleetConfig  # noqa: E402
 from gcs.sim.ports import find_free_base  # noqa: E402
 from gcs.sim.process import RemoteFleet  # noqa: E402
+from gcs.sim.profiles import PROFILES  # noqa: E402
 from gcs.sim.px4_sitl import Px4Sitl, find_px4_sitl  # noqa: E402
 from tests.px4.conftest import (  # noqa: E402
+    FINAL,
     HALF_SPAN_M,
     PX4_PARAMS,
     TRACKING_ALLOWANCE_M,
@@ -190,6 +194,24 @@ def truth_figures(plan: Plan, region: Any, tracks: list[np.ndarray]) -> dict[str
 # -- one flight --------------------------------------------------------------------------------
 
 
+def wait_final(gcs: Any, mission_id: str, timeout: float, resumes: int) -> tuple[dict, list[str]]:
+    """The mission once final; up to ``resumes`` times a paused one is resumed (an operator
+    answering the proximity guard's hold), the hold events returned beside it."""
+    deadline = time.monotonic() + timeout
+    holds: list[str] = []
+    while time.monotonic() < deadline and len(holds) < resumes:
+        m = gcs.get(f"/missions/{mission_id}")
+        if m["state"] in FINAL:
+            return m, holds
+        if m["state"] == "paused":
+            faults = [e["text"] for e in gcs.events(mission_id) if e["kind"] == "fault"]
+            holds.append(faults[-1] if faults else "paused")
+            time.sleep(2.0)  # the vehicles brake in Hold
+            gcs.post(f"/missions/{mission_id}/resume", status=202)
+        time.sleep(1.0)
+    return gcs.wait_final(mission_id, max(deadline - time.monotonic(), 1.0)), holds
+
+
 @contextmanager
 def px4_service(root: Path, work: Path, home: tuple[float, float], backend: str) -> Iterator[Any]:
     sitl = Px4Sitl(root, work / "px4", 5, *home, params=PX4_PARAMS)
@@ -205,8 +227,12 @@ def px4_service(root: Path, work: Path, home: tuple[float, float], backend: str)
 
 
 @contextmanager
-def sim_service(work: Path, home: tuple[float, float], speedup: float) -> Iterator[Any]:
+def sim_service(
+    work: Path, home: tuple[float, float], speedup: float, profile: str, seed: int
+) -> Iterator[Any]:
     cfg = FleetConfig(
+        profile=profile,
+        seed=seed,
         count=5,
         base_port=find_free_base(5),
         local_base_port=None,
@@ -237,7 +263,7 @@ def fly(
     ctx = (
         px4_service(args.px4_root, work, (lat0, lon0), args.backend)
         if platform == "px4"
-        else sim_service(work, (lat0, lon0), args.sim_speedup)
+        else sim_service(work, (lat0, lon0), args.sim_speedup, args.sim_profile, args.sim_seed)
     )
     with ctx as (gcs, fleet):
         gcs.settings = gcs.settings.model_copy(update={
@@ -257,7 +283,7 @@ def fly(
             truth.__enter__()
         try:
             gcs.post(f"/missions/{mission['id']}/start", status=202)
-            final = gcs.wait_final(mission["id"], args.timeout)
+            final, holds = wait_final(gcs, mission["id"], args.timeout, args.resume_holds)
         finally:
             if truth is not None:
                 truth.__exit__()
@@ -287,6 +313,7 @@ def fly(
         dev_max_est=dev.get("max_m"),
         op_time=report.get("operation_time_s"),
         clearance=plan.params.apf.clearance,
+        holds_resumed=holds,
     )
     return out
 
@@ -306,6 +333,10 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     for control, by in results.items():
         px4, sim = by.get("px4", {}), by.get("sim", {})
         states = [str(x.get("state", "not flown"))[:90] for x in (px4, sim)]
+        states = [
+            f"{st}, {len(x['holds_resumed'])} hold(s) resumed" if x.get("holds_resumed") else st
+            for st, x in zip(states, (px4, sim), strict=True)
+        ]
         lines += [
             f"\n{control} control (PX4: {states[0]}; gcs.sim: {states[1]})",
             f"{'figure':<26} {'PX4 SITL':>10} {'gcs.sim':>10} {'sim/PX4':>8}  within 1.5×",
@@ -326,6 +357,19 @@ def main() -> int:
     ap.add_argument("--modes", nargs="+", default=["trajectory", "smc"])
     ap.add_argument("--backend", default="pymavlink", choices=["pymavlink", "mavsdk"])
     ap.add_argument("--sim-speedup", type=float, default=2.0)
+    ap.add_argument(
+        "--sim-profile",
+        default="px4",
+        choices=sorted(PROFILES),
+        help="gcs.sim's fidelity profile (gcs.sim.profiles; px4: errs as PX4 SITL does)",
+    )
+    ap.add_argument("--sim-seed", type=int, default=0, help="gcs.sim's random seed")
+    ap.add_argument(
+        "--resume-holds",
+        type=int,
+        default=0,
+        help="resume a mission the service paused (its proximity guard) up to this many times",
+    )
     ap.add_argument("--rate", type=float, default=25.0, help="application rate [l/ha]")
     ap.add_argument("--tank-fill", type=float, default=10.0, help="tank fill per drone [l]")
     ap.add_argument("--timeout", type=float, default=900.0, help="per flight [s]")
@@ -350,9 +394,12 @@ def main() -> int:
                     fig = {"state": f"not measured: {type(e).__name__}: {e}"}
                 took = time.monotonic() - t
                 print(f"{control} on {platform}: {fig['state']} ({took:.0f} s)", flush=True)
+                for why in fig.get("holds_resumed", []):
+                    print(f"  held, resumed: {why}", flush=True)
             results.setdefault(control, {})[platform] = fig
     print(f"\nfield {Path(args.field).name}, backend {args.backend}, gcs.sim at "
-          f"{args.sim_speedup:g}×; coverage and cross-track from the truth")  # fmt: skip
+          f"{args.sim_speedup:g}× (profile {args.sim_profile}); coverage and cross-track "
+          "from the truth")  # fmt: skip
     print(table(results))
     print("RESULT " + json.dumps(results))
     return 0
