@@ -9,19 +9,22 @@ fast tests are written against.
 What was measured (issue 20, bench/px4_vs_sim.py's raw tracks of the paper field, flown through
 the service in trajectory control at 5 m/s and 3 m: PX4's true state ``HIL_STATE_QUATERNION``
 against the plan at the same mission time, the plan's straight lanes being the samples with
-no planned acceleration within ±3 s, its turns the rest)::
+no planned acceleration within ±3 s, its turns the rest; the last column is this profile
+flown offline, see below)::
 
-                                     PX4 SITL        gcs.sim default
-    straight lanes, cross-track σ    0.53 m          0.11 m
-      within a lane / of lane means  0.46 / 0.28 m   0.05 / 0.09 m
-      1/e correlation time           2.9 s           2.5 s
-      correlation between vehicles   0.58            −0.1 (independent biases)
-    along-track, straight / turns    +0.30 / −0.37 m +0.02 / −0.03 m
-      regression on the plan's a_lon −0.39 s²        −0.07 s²
-    height σ (pump on)               0.49 m          0.19 m
-      per-vehicle means, σ           0.18 m          0.05 m
-      within a vehicle, σ            0.46 m          0.18 m
-      1/e correlation time           4.6 s           4.3 s
+                                     PX4 SITL        default          px4 profile
+    straight lanes, cross-track σ    0.53 m          0.11 m           0.58 m
+      within a lane / of lane means  0.46 / 0.28 m   0.05 / 0.09 m    0.40 / 0.46 m
+      1/e correlation time           2.9 s           2.5 s            2.9 s
+      correlation between vehicles   0.58            −0.1             0.6
+    along-track, straight / turns    +0.30 / −0.37 m +0.02 / −0.03 m  +0.32 / −0.45 m
+      regression on the plan's a_lon −0.39 s²        −0.07 s²         −0.43 s²
+    height σ (pump on)               0.49 m          0.19 m           0.49 m
+      per-vehicle means, σ           0.18 m          0.05 m           0.09 m (5 draws)
+      within a vehicle, σ            0.46 m          0.18 m           0.48 m
+      1/e correlation time           4.6 s           4.3 s            2.3 s
+      correlation between vehicles   0.44            0.02             0.54
+    closest two vehicles             1.54 m          2.06 m           1.13 m
 
 Two causes, each a parameter here:
 
@@ -42,9 +45,10 @@ Two causes, each a parameter here:
   share ρ = 0.6 of the bias is common to the fleet: on PX4 the five vehicles' straight-lane
   errors correlate by 0.58 on average (0.32–0.98 a pair; heights 0.44), as every SITL
   instance draws its GNSS and baro noise from the same unseeded ``rand()`` sequence (and as
-  nearby receivers share most of their GNSS error). Independent biases of the same σ bring
-  neighbours 1.2 m apart where PX4's came no closer than 1.5 m, and the service's proximity
-  guard (1 m) then holds the mission in its first turn.
+  nearby receivers share most of their GNSS error). With independent biases of the same σ the
+  service's proximity guard (1 m) held the mission 8.8 s into the plan, two vehicles 0.99 m
+  apart; with the common share it flies on there (the closest two still come 1.13 m apart
+  over the flight, PX4's 1.54 m).
 
 Flown offline through :class:`gcs.sim.physics.FleetPhysics` (full physics, seed 0) with the
 plan's 20 Hz setpoints, the profile gives cross-track p50/p95/max 0.39/1.08/1.62 m, height σ
