@@ -60,11 +60,11 @@ class MissionConfig:
     pump_grace_s: float = 2.0  # wall s after a pump command before its report must agree
     pump_retry_s: float = 1.0  # wall s between repeated pump-off commands to a stray pump
     home_retry_s: float = 5.0  # wall s between returns re-sent to a vehicle left holding
-    # the guard: a vehicle whose rotor tips fly nearer an obstacle's footprint (below its top
-    # + 1 m), or whose centre nears a neighbour's, than this stops the mission (all Hold) with
-    # an event, before it touches
-    guard_obstacle_m: float = 0.3  # from the rotor tips
-    guard_separation_m: float = 1.0  # between centres (gcs.mission.failsafe: why)
+    # the guard: a vehicle flying nearer an obstacle's footprint (below its top + 1 m) or a
+    # neighbour than this (centre to footprint, centre to centre: gcs.mission.failsafe says
+    # why) stops the mission (all Hold) with an event, before it touches
+    guard_obstacle_m: float = 0.3
+    guard_separation_m: float = 1.0
     drone_half_span_m: float = 0.75  # rotor tip from the centre (Settings.drone_half_span_m)
     failsafe: FailsafeChoice = field(default_factory=FailsafeChoice)
     # gap re-fly after the main passes (the service's, gcs.planning.gaps); None: none

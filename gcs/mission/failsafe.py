@@ -20,14 +20,16 @@ summary and a new runtime built with ``start_at`` flies just the rest (e.g. afte
 restart).
 
 Guard. Each tick the streamed vehicles' reported positions and velocities are checked: one
-whose rotor tips could not brake (at ``GUARD_BRAKE_M_S2``) before coming within
+whose centre could not brake (at ``GUARD_BRAKE_M_S2``) before coming within
 ``guard_obstacle_m`` of an obstacle's footprint (below its top + 1 m), or two whose centres
 would come within ``guard_separation_m`` on their present velocities (looking ahead no more than
 ``GUARD_HORIZON_S``), stop the mission: all Hold, with an event. The plan keeps more than
-this, so what trips it is tracking worse than the plan allowed for. Between two vehicles the
-margin is the centres', not the rotor tips': the planner's own separation (``apf.separation``
-1.5 m between centres; 1.65 m flown on ``many_obstacles.json``) is below two 0.75 m half-spans,
-so an airframe rule would hold the plans themselves.
+this, so what trips it is tracking worse than the plan allowed for. The margins are the
+centres', not the rotor tips': the planner's own separation (``apf.separation`` 1.5 m between
+centres; 1.65 m flown on ``many_obstacles.json``) is below two 0.75 m half-spans, so an
+airframe rule would hold the plans themselves; and from the tips (the half-span beyond the
+centre) it held PX4 SITL 1.69 m from a tree closing at 2.1 m/s on a plan whose clearance the
+service had checked against PX4's measured tracking.
 """
 
 from __future__ import annotations
@@ -152,9 +154,9 @@ class FailsafeMixin:
         """Stop the mission (all Hold, an event) before a streamed vehicle touches an
         obstacle or a neighbour: when what is left of its distance after braking from the
         speed it closes at (v²/2a at ``GUARD_BRAKE_M_S2``) is under ``guard_obstacle_m`` from
-        its rotor tips (``drone_half_span_m`` from its centre) to an obstacle's footprint
-        (below its top + 1 m), or when two vehicles' centres on their present velocities would
-        come within ``guard_separation_m`` before they could brake. On
+        its centre to an obstacle's footprint (below its top + 1 m), or when two vehicles'
+        centres on their present velocities would come within ``guard_separation_m`` before
+        they could brake. On
         reported positions: the plan keeps more than this, so what trips it is tracking worse
         than the plan allowed for."""
         if self.paused:
@@ -180,8 +182,7 @@ class FailsafeMixin:
             tip = shapely.get_coordinates(near).reshape(*d.shape, 2, 2)
             n = (tip[..., 1, :] - tip[..., 0, :]) / np.maximum(d, 1e-6)[..., None]
             closing = np.maximum(-(n * v[:, None, :2]).sum(-1), 0.0)
-            gap = d - c.drone_half_span_m  # the rotor tips', not the centre's
-            left = np.where(p[:, 2:3] < tops[None, :] + 1.0, gap - closing**2 / brake, np.inf)
+            left = np.where(p[:, 2:3] < tops[None, :] + 1.0, d - closing**2 / brake, np.inf)
             j, k = np.unravel_index(np.argmin(left), left.shape)
             if left[j, k] < c.guard_obstacle_m:
                 why = (live[j], f"{d[j, k]:.2f} m from {names[k]}'s footprint at "

@@ -216,10 +216,8 @@ def test_the_guard_holds_everyone_before_a_vehicle_reaches_a_tree() -> None:
     nearest = flown_until_the_guard_holds(rt, stray)
     guard = [e for e in rt.events if e[2].startswith("guard:")]
     assert guard and guard[0][1] == 0 and "tree 0's footprint" in guard[0][2], rt.events
-    # it tripped with room for its rotor tips (0.75 m from its centre) to brake from 3 m/s
-    # at 2.5 m/s² (1.8 m), not at the footprint
-    span = cfg.drone_half_span_m
-    assert span == 0.75 and 1.8 + span < nearest < 2.6 + span, nearest
+    # it tripped with room to brake from 3 m/s at 2.5 m/s² (1.8 m), not at the footprint
+    assert 1.8 < nearest < 2.6, nearest
     assert "HOLD" in links[1].calls  # everyone holds, not only the stray one
 
 
