@@ -221,9 +221,11 @@ def px4_service(root: Path, work: Path, home: tuple[float, float], backend: str)
         gcs = Px4Gcs(Px4Fleet(sitl), work, ())
         yield gcs, gcs.fleet
     finally:
-        if gcs is not None:
-            gcs.stop_server()
-        sitl.stop()
+        try:
+            if gcs is not None:
+                gcs.stop_server()
+        finally:  # PX4 is stopped also when the service would not stop
+            sitl.stop()
 
 
 @contextmanager
@@ -248,9 +250,11 @@ def sim_service(
         gcs = Px4Gcs(fleet, work, ())  # its REST helpers serve a simulated fleet as well
         yield gcs, fleet
     finally:
-        if gcs is not None:
-            gcs.stop_server()
-        fleet.stop()
+        try:
+            if gcs is not None:
+                gcs.stop_server()
+        finally:
+            fleet.stop()
 
 
 def fly(
