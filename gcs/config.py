@@ -99,6 +99,10 @@ class Settings(BaseSettings):
     # obstacle than that plus the drone's half-span is refused. Empty: not checked.
     tracking_allowance_m: dict[Literal["trajectory", "smc"], float] = Field(default_factory=dict)
     drone_half_span_m: float = Field(0.75, ge=0, le=10)  # rotor tip from the centre [m]
+    # the airframe's linear drag fed forward with the plan's velocity, identified in flight
+    # from each vehicle's attitude and velocity (gcs.control.drag), from this prior [1/s]
+    drag_feedforward: bool = True
+    drag_prior_per_s: float = Field(0.0, ge=0, le=2)
 
     @field_validator("vehicles", mode="before")
     @classmethod

@@ -20,6 +20,10 @@ class MissionConfig:
     time_scale: float = 1.0
     control: ControlMode = "trajectory"
     smc_gains: str = "tuned"  # SMCGains preset
+    # the airframe's linear drag fed forward with the plan's velocity (gcs.control.drag):
+    # identified in flight from each vehicle's attitude and velocity, from this prior [1/s]
+    drag_feedforward: bool = True
+    drag_prior_per_s: float = 0.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)  # the SMC's nominal model
     preflight_timeout_s: float = 20.0
     min_battery_pct: float = 30.0

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from gcs.control.drag import DragEstimator
 from gcs.control.setpoints import ReferenceSampler
 from gcs.control.smc import SMCController, SMCGains
 from gcs.geo import LocalFrame
@@ -149,6 +150,8 @@ class MissionRuntime(
         self._smc: dict[int, SMCController] = {}
         self._smc_t: dict[int, float] = {}
         self._gains = SMCGains.preset(self.cfg.smc_gains)
+        self._drag = [DragEstimator(k0=self.cfg.drag_prior_per_s) for _ in range(self.n)]
+        self._drag_told: dict[int, str] = {}
         # the tank (:mod:`.tank`): each drone's sortie breaks, what the start
         # found aboard, who still gets the mission's fill, what finish() gave up
         self.sortie_breaks = [list(d.sortie_breaks) for d in plan.drones]
@@ -193,6 +196,7 @@ class MissionRuntime(
             "sorties": [self.tank_plan[i] for i in sorted(self.tank_plan)],
             "transitions": [t.__dict__ for t in self.transitions],
             "stream": self.stats.summary(),
+            "drag_per_s": [round(d.k, 3) for d in self._drag],
         }
 
 

@@ -130,6 +130,8 @@ class MissionService(ObserveMixin, ReflyMixin, TanksMixin):
             "rate_hz": self.settings.rate_hz,
             "time_scale": self.settings.time_scale,
             "drone_half_span_m": self.settings.drone_half_span_m,
+            "drag_feedforward": self.settings.drag_feedforward,
+            "drag_prior_per_s": self.settings.drag_prior_per_s,
         }
         return MissionConfig(**{**base, **overrides})
 

@@ -21,6 +21,10 @@ one per vehicle, mass from the tank level in telemetry) runs on live telemetry (
 plan frame, ENU velocity) each tick and sends ``SET_ATTITUDE_TARGET`` (quaternion FRD→NED,
 thrust normalised by ``vehicle.max_thrust``, which must be the airframe's true maximum); take-
 off, transit and the descent stay position setpoints. Run it at ≥ 40 Hz of mission time.
+
+Drag. In both modes the plan's acceleration feed-forward carries each vehicle's linear drag at
+the plan's velocity, ``k̂ᵢ v_plan``, with k̂ᵢ identified in flight from its attitude and
+velocity (:mod:`gcs.control.drag`; off with ``drag_feedforward=False``).
 """
 
 from __future__ import annotations
@@ -144,6 +148,8 @@ class StreamMixin:
             self._watch_link(i, states[i], mono)
             if not self.runs[i].lost:
                 self._step(i, states[i], mono)
+                if states[i].in_air:
+                    self._sample_drag(i, states[i], mono)
         self._check_wind(mono, states)
         self._guard_proximity(states)
         self._advance_regroup(states, now)
@@ -163,6 +169,24 @@ class StreamMixin:
         run = (now - cohort.t0) * self.cfg.transit_speed * self.cfg.time_scale
         return target if length <= run or length < 1e-6 else a + d * (run / length)
 
+    def _sample_drag(self, i: int, s: Any, mono: float) -> None:
+        """Vehicle i's telemetry into its drag estimate (physical time: the simulator's
+        speed-up included); an event once the estimate stands on its own samples."""
+        est = self._drag[i]
+        if not est.add(mono * self.cfg.time_scale, s.velocity_enu, s.attitude, s.wind_enu):
+            return
+        how = est.identified
+        if how is not None and self._drag_told.get(i) != how:
+            self._drag_told[i] = how
+            used = "fed forward" if self.cfg.drag_feedforward else "not fed forward"
+            self._event(i, f"drag identified in flight ({how}): {est.k:.2f} s⁻¹ ({used})")
+
+    def _drag_feedforward(self, i: int, velocity_plan: np.ndarray) -> np.ndarray:
+        """Vehicle i's identified drag at the plan's velocity [m/s², ENU] (``.drag``)."""
+        if not self.cfg.drag_feedforward:
+            return np.zeros(3)
+        return self._drag[i].feedforward(velocity_plan, time.monotonic() * self.cfg.time_scale)
+
     def _smc_setpoint(self, i: int, s: Any, tau: float) -> tuple[np.ndarray, float]:
         """SET_ATTITUDE_TARGET (q FRD→NED, normalised thrust) of vehicle i's SMC at τ."""
         ctrl = self._smc.get(i)
@@ -175,6 +199,7 @@ class StreamMixin:
         ref = self.sampler.sample(times)
         g = ctrl.gains
         a_ff = feedforward_acceleration(self.sampler.sample, times, g.preview, g.ff_window)
+        a_ff[i] += self._drag_feedforward(i, ref.velocity[i])
         p = np.array([[s.enu[0], s.enu[1], s.alt_rel]])
         v = np.array([s.velocity_enu])
         tank = s.tank_l if math.isfinite(s.tank_l) else self.cfg.vehicle.tank_capacity_l
@@ -221,7 +246,8 @@ class StreamMixin:
                     q, thrust = self._smc_setpoint(i, states[i], float(taus[i]))
                     link.send_attitude(q, thrust)
                 else:
-                    v, a = ref.velocity[i], ref.acceleration[i]
+                    v = ref.velocity[i]
+                    a = ref.acceleration[i] + self._drag_feedforward(i, v)
                     link.send_setpoint(
                         PositionSetpoint(
                             float(lat[j]),
