@@ -20,6 +20,10 @@ from what the vehicles report:
   vehicles' estimated positions) beside them;
 - operation time (take-off to last landing, the service's report) [s].
 
+:func:`fly` also returns, for ``bench/px4_paper.py``, the truth's spraying span (first pump-on
+to last pump-on sample over the fleet) and airborne span (first to last sample over 0.3 m above
+its home) [s], and the plan's own predictions (missed, over-sprayed, spray phase, operation).
+
 A last column gives ``gcs.sim`` / PX4 for each figure, and whether it is within the issue's
 factor of 1.5 (#20: every ``gcs.sim`` figure within 1.5× of PX4's).
 
@@ -46,7 +50,7 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -80,6 +84,7 @@ from tests.px4.conftest import (  # noqa: E402
 
 HOME_SPACING_M = 3.0  # Px4Sitl's default: instance i sits 3 m·i east of the home
 PUMP_ON = 0.05  # a commanded flow fraction above this is "on"
+AIRBORNE_M = 0.3  # a true height above home over this is airborne (take-off to landing)
 FACTOR = 1.5  # the issue's goal: gcs.sim within this factor of PX4
 FIGURES = (  # key, label, unit
     ("xt_p50", "cross-track p50", "m"),
@@ -188,28 +193,77 @@ def truth_figures(plan: Plan, region: Any, tracks: list[np.ndarray]) -> dict[str
         "h_p95": float(np.percentile(np.abs(h), 95)),
         "missed_truth": c.missed_pct,
         "over_truth": c.over_sprayed_pct,
+        "spray_time_truth": span(tracks, [tr[:, 4] > 0.5 for tr in tracks]),
+        "op_time_truth": span(tracks, [tr[:, 3] > AIRBORNE_M for tr in tracks]),
     }
+
+
+def span(tracks: list[np.ndarray], flags: list[np.ndarray]) -> float | None:
+    """First to last time flagged over all tracks (rows t, …) [s]; None if none is."""
+    ts = [tr[f, 0] for tr, f in zip(tracks, flags, strict=True) if f.any()]
+    if not ts:
+        return None
+    return float(max(t.max() for t in ts) - min(t.min() for t in ts))
 
 
 # -- one flight --------------------------------------------------------------------------------
 
 
-def wait_final(gcs: Any, mission_id: str, timeout: float, resumes: int) -> tuple[dict, list[str]]:
+def wait_final(
+    gcs: Any,
+    mission_id: str,
+    timeout: float,
+    resumes: int,
+    refill: Callable[[dict[str, Any]], None] | None = None,
+) -> tuple[dict, list[str]]:
     """The mission once final; up to ``resumes`` times a paused one is resumed (an operator
-    answering the proximity guard's hold), the hold events returned beside it."""
+    answering the proximity guard's hold), the hold events returned beside it; ``refill``, if
+    given, sees the mission once a second while it is not paused (a :class:`RefillCrew`)."""
     deadline = time.monotonic() + timeout
     holds: list[str] = []
-    while time.monotonic() < deadline and len(holds) < resumes:
+    while time.monotonic() < deadline and (len(holds) < resumes or refill is not None):
         m = gcs.get(f"/missions/{mission_id}")
         if m["state"] in FINAL:
             return m, holds
-        if m["state"] == "paused":
+        if m["state"] == "paused" and len(holds) < resumes:
             faults = [e["text"] for e in gcs.events(mission_id) if e["kind"] == "fault"]
             holds.append(faults[-1] if faults else "paused")
             time.sleep(2.0)  # the vehicles brake in Hold
             gcs.post(f"/missions/{mission_id}/resume", status=202)
+        elif refill is not None and m["state"] != "paused":
+            refill(m)
         time.sleep(1.0)
     return gcs.wait_final(mission_id, max(deadline - time.monotonic(), 1.0)), holds
+
+
+class RefillCrew:
+    """The ground crew of a mission whose tanks cannot spray the field in one sortie: each
+    vehicle landed on an open tank breakpoint (a planned sortie break, a dry tank) gets
+    ``fill_l`` (``gcs.sim``: its simulated tank too; PX4 has none) said to the service and is
+    resumed from its breakpoint; a resume refused (still disarming) is tried again next time,
+    up to ``tries`` times a breakpoint. ``done``: (vehicle, mission time of the break) resumed."""
+
+    def __init__(self, gcs: Any, fleet: RemoteFleet | None, fill_l: float, tries: int = 60):
+        self.gcs, self.fleet, self.fill_l, self.tries = gcs, fleet, fill_l, tries
+        self.done: list[tuple[int, float]] = []
+        self._tried: dict[tuple[int, float], int] = {}
+
+    def __call__(self, mission: dict[str, Any]) -> None:
+        phases = {v["index"]: v["phase"] for v in mission["vehicles"]}
+        for b in (mission.get("left") or {}).get("open_breakpoints", []):
+            i, key = int(b["vehicle"]), (int(b["vehicle"]), float(b["mission_time"]))
+            tank = str(b["reason"]).startswith(("sortie done", "tank empty"))
+            if b.get("given_up") or not tank or phases.get(i) != "landed" or key in self.done:
+                continue
+            if self._tried.get(key, 0) >= self.tries:
+                continue
+            self._tried[key] = self._tried.get(key, 0) + 1
+            if self.fleet is not None:
+                self.fleet.refill(i, tank_l=self.fill_l)
+            self.gcs.post(f"/vehicles/{b['vehicle_id']}/tank", {"fill_l": self.fill_l}, 200)
+            r = self.gcs.http.post(f"/api/v1/missions/{mission['id']}/vehicles/{i}/resume")
+            if r.status_code == 202:
+                self.done.append(key)
 
 
 @contextmanager
@@ -279,11 +333,14 @@ def fly(
         _, plan_out, mission = gcs.create_mission(body, params, mission_body)
         plan = Plan.model_validate_json(gcs.http.get(f"/api/v1/plans/{plan_out['id']}/full").text)
         t0 = time.monotonic()
+        crew = None
+        if getattr(args, "refill", False):
+            crew = RefillCrew(gcs, fleet if platform == "sim" else None, args.tank_fill)
         if truth is not None:
             truth.__enter__()
         try:
             gcs.post(f"/missions/{mission['id']}/start", status=202)
-            final, holds = wait_final(gcs, mission["id"], args.timeout, args.resume_holds)
+            final, holds = wait_final(gcs, mission["id"], args.timeout, args.resume_holds, crew)
         finally:
             if truth is not None:
                 truth.__exit__()
@@ -314,6 +371,11 @@ def fly(
         op_time=report.get("operation_time_s"),
         clearance=plan.params.apf.clearance,
         holds_resumed=holds,
+        refills=[] if crew is None else [list(k) for k in crew.done],
+        plan_missed=plan.metrics.predicted_missed_pct,
+        plan_over=plan.metrics.predicted_over_sprayed_pct,
+        plan_spray_time=plan.metrics.spray_phase_time_s,
+        plan_op_time=plan.metrics.predicted_operation_time_s,
     )
     return out
 
@@ -351,10 +413,9 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--field", default=str(ROOT / "examples" / "paper_field.json"))
-    ap.add_argument("--modes", nargs="+", default=["trajectory", "smc"])
+def add_flight_args(ap: argparse.ArgumentParser, raw_dir: str = "px4_vs_sim") -> None:
+    """The options :func:`fly` reads (and ``--platforms``), on ``ap``; ``raw_dir``: the default
+    folder under the temporary directory the flights' data are kept in."""
     ap.add_argument("--backend", default="pymavlink", choices=["pymavlink", "mavsdk"])
     ap.add_argument("--sim-speedup", type=float, default=2.0)
     ap.add_argument(
@@ -373,29 +434,60 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=25.0, help="application rate [l/ha]")
     ap.add_argument("--tank-fill", type=float, default=10.0, help="tank fill per drone [l]")
     ap.add_argument("--timeout", type=float, default=900.0, help="per flight [s]")
+    ap.add_argument(
+        "--refill",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="refill and resume a vehicle home on a tank break (a field the tanks cannot "
+        "spray in one sortie), as a ground crew would",
+    )
     ap.add_argument("--platforms", nargs="+", default=["px4", "sim"])
-    ap.add_argument("--raw-dir", type=Path, default=Path(tempfile.gettempdir()) / "px4_vs_sim")
-    args = ap.parse_args()
+    ap.add_argument("--raw-dir", type=Path, default=Path(tempfile.gettempdir()) / raw_dir)
+
+
+def platforms_to_fly(args: argparse.Namespace) -> tuple[list[str], str | None]:
+    """``args.platforms`` without "px4" if PX4 SITL is not found (said, and why returned);
+    sets ``args.px4_root``."""
     args.px4_root, why = find_px4_sitl(ROOT)
     platforms = list(args.platforms)
     if args.px4_root is None and "px4" in platforms:
         print(f"PX4 not flown: {why}")
         platforms.remove("px4")
+        return platforms, str(why)
+    return platforms, None
+
+
+def fly_logged(
+    platform: str, control: str, args: argparse.Namespace, body: dict[str, Any], what: str = ""
+) -> dict[str, Any]:
+    """:func:`fly` in a fresh temporary directory, its outcome and time printed; a flight that
+    raises gives ``{"state": "not measured: …"}`` (the other flights still fly)."""
+    with tempfile.TemporaryDirectory(prefix=f"px4_vs_sim_{platform}_") as tmp:
+        t = time.monotonic()
+        try:
+            fig = fly(platform, control, args, body, Path(tmp))
+        except Exception as e:  # the other flights still fly
+            traceback.print_exc()
+            fig = {"state": f"not measured: {type(e).__name__}: {e}"}
+        took = time.monotonic() - t
+        print(f"{what}{control} on {platform}: {fig['state']} ({took:.0f} s)", flush=True)
+        for why in fig.get("holds_resumed", []):
+            print(f"  held, resumed: {why}", flush=True)
+    return fig
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--field", default=str(ROOT / "examples" / "paper_field.json"))
+    ap.add_argument("--modes", nargs="+", default=["trajectory", "smc"])
+    add_flight_args(ap)
+    args = ap.parse_args()
+    platforms, _ = platforms_to_fly(args)
     body = json.loads(Path(args.field).read_text())
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for control in args.modes:
         for platform in platforms:
-            with tempfile.TemporaryDirectory(prefix=f"px4_vs_sim_{platform}_") as tmp:
-                t = time.monotonic()
-                try:
-                    fig = fly(platform, control, args, body, Path(tmp))
-                except Exception as e:  # the other flights still fly
-                    traceback.print_exc()
-                    fig = {"state": f"not measured: {type(e).__name__}: {e}"}
-                took = time.monotonic() - t
-                print(f"{control} on {platform}: {fig['state']} ({took:.0f} s)", flush=True)
-                for why in fig.get("holds_resumed", []):
-                    print(f"  held, resumed: {why}", flush=True)
+            fig = fly_logged(platform, control, args, body)
             results.setdefault(control, {})[platform] = fig
     print(f"\nfield {Path(args.field).name}, backend {args.backend}, gcs.sim at "
           f"{args.sim_speedup:g}× (profile {args.sim_profile}); coverage and cross-track "
