@@ -7,8 +7,9 @@ ours | baseline (same run) | paper | goal | met? — built from the scripts' RES
 script that failed, timed out or changed its keys gives a row that says so instead.
 
 Each script runs with a timeout (``--timeout``, 300 s) so that ``make bench`` is bounded.
-Scripts that fly real PX4 (:data:`PX4_SCRIPTS`: half an hour, PX4 SITL needed) run only when
-named in ``--only``, with an hour's timeout. A script not run this time keeps its table from
+Scripts that fly real PX4 (:data:`PX4_SCRIPTS`: ``px4_vs_sim`` half an hour, ``px4_paper``
+over an hour, PX4 SITL needed) run only when named in ``--only``, with an hour's timeout
+(``px4_paper`` three: :data:`PX4_TIMEOUTS_S`). A script not run this time keeps its table from
 the report it replaces, marked with the date it was measured.
 Usage: ``python bench/run_all.py [--only spray_coverage ingest] [--timeout 300] [--out FILE]``.
 """
@@ -345,8 +346,16 @@ def summary(sections: dict[str, tuple[list[dict], int, str]]) -> list[str]:
     return out
 
 
-PX4_SCRIPTS = {"px4_vs_sim.py"}
+PX4_SCRIPTS = {"px4_vs_sim.py", "px4_paper.py"}
 PX4_TIMEOUT_S = 3600.0
+PX4_TIMEOUTS_S = {"px4_paper.py": 3 * 3600.0}  # three fields, two of them refilled on the way
+
+
+def timeout_of(name: str, default: float) -> float:
+    """The timeout of a script [s]: a PX4 script's own (an hour unless listed), else ``default``."""
+    if name not in PX4_SCRIPTS:
+        return default
+    return PX4_TIMEOUTS_S.get(name, PX4_TIMEOUT_S)
 
 
 def earlier_sections(report: Path) -> dict[str, list[str]]:
@@ -391,13 +400,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {script.name}", flush=True)
         t0 = time.perf_counter()
         status = ""
+        timeout = timeout_of(script.name, args.timeout)
         try:
             proc = subprocess.run(
                 [sys.executable, str(script)],
                 capture_output=True,
                 text=True,
                 cwd=HERE.parent,
-                timeout=PX4_TIMEOUT_S if script.name in PX4_SCRIPTS else args.timeout,
+                timeout=timeout,
             )
             stdout, stderr, rc = proc.stdout, proc.stderr, proc.returncode
         except subprocess.TimeoutExpired as exc:
@@ -405,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             stdout = out.decode() if isinstance(out, bytes) else out
             err = exc.stderr or ""
             stderr = err.decode() if isinstance(err, bytes) else err
-            rc, status = -1, f"timed out after {args.timeout:.0f} s"
+            rc, status = -1, f"timed out after {timeout:.0f} s"
         took = time.perf_counter() - t0
         lines = stdout.splitlines()
         table = [ln for ln in lines if not ln.startswith("RESULT ")]
