@@ -29,7 +29,10 @@ spraying ≤ 239 s, take-off to last landing ≤ 300 s; PX4's truth is the goal'
 only indicative. A field the tanks (``--tank-fill`` 10 l, 25 l/ha) cannot spray in one
 sortie is split by the service; this script refills and resumes each vehicle home on its
 break (``--refill``), so its spraying and operation times include the stops (the plan's do
-not). Without PX4 SITL only ``gcs.sim`` flies and the PX4 rows say why.
+not). A flight the service holds (its proximity guard pauses the mission) is resumed up to
+``--resume-holds`` times (0 by default: nobody overrules the guard) and then given up after
+``--give-up-held`` 60 s, its rows saying where it was held. Without PX4 SITL only ``gcs.sim``
+flies and the PX4 rows say why.
 
 Usage::
 
@@ -246,7 +249,7 @@ def main() -> int:
     ap.add_argument("--fields", nargs="+", default=list(FIELDS))
     ap.add_argument("--modes", nargs="+", default=["smc"], choices=["trajectory", "smc"])
     px4_vs_sim.add_flight_args(ap, raw_dir="px4_paper")
-    ap.set_defaults(refill=True, timeout=3600.0)
+    ap.set_defaults(refill=True, timeout=3600.0, give_up_held=60.0)
     args = ap.parse_args()
     platforms, why = px4_vs_sim.platforms_to_fly(args)
     why_not: dict[str, str | None] = {"px4": why, "sim": None}

@@ -215,13 +215,18 @@ def wait_final(
     timeout: float,
     resumes: int,
     refill: Callable[[dict[str, Any]], None] | None = None,
+    give_up_held_s: float | None = None,
 ) -> tuple[dict, list[str]]:
     """The mission once final; up to ``resumes`` times a paused one is resumed (an operator
     answering the proximity guard's hold), the hold events returned beside it; ``refill``, if
-    given, sees the mission once a second while it is not paused (a :class:`RefillCrew`)."""
+    given, sees the mission once a second while it is not paused (a :class:`RefillCrew`);
+    with ``give_up_held_s``, a mission paused that long with no resume left raises
+    :class:`HeldError` (it would wait for ``timeout``)."""
     deadline = time.monotonic() + timeout
     holds: list[str] = []
-    while time.monotonic() < deadline and (len(holds) < resumes or refill is not None):
+    held_since: float | None = None
+    watch = refill is not None or give_up_held_s is not None
+    while time.monotonic() < deadline and (len(holds) < resumes or watch):
         m = gcs.get(f"/missions/{mission_id}")
         if m["state"] in FINAL:
             return m, holds
@@ -230,10 +235,24 @@ def wait_final(
             holds.append(faults[-1] if faults else "paused")
             time.sleep(2.0)  # the vehicles brake in Hold
             gcs.post(f"/missions/{mission_id}/resume", status=202)
-        elif refill is not None and m["state"] != "paused":
-            refill(m)
+        elif m["state"] == "paused" and give_up_held_s is not None:
+            held_since = time.monotonic() if held_since is None else held_since
+            if time.monotonic() - held_since > give_up_held_s:
+                faults = [e["text"] for e in gcs.events(mission_id) if e["kind"] == "fault"]
+                raise HeldError(
+                    f"held {give_up_held_s:g} s, {len(holds)} hold(s) resumed before "
+                    f"(--resume-holds {resumes}): {faults[-1] if faults else 'paused'}"
+                )
+        else:
+            held_since = None
+            if refill is not None and m["state"] != "paused":
+                refill(m)
         time.sleep(1.0)
     return gcs.wait_final(mission_id, max(deadline - time.monotonic(), 1.0)), holds
+
+
+class HeldError(RuntimeError):
+    """The service paused the mission (its proximity guard) and nobody resumes it."""
 
 
 class RefillCrew:
@@ -340,7 +359,12 @@ def fly(
             truth.__enter__()
         try:
             gcs.post(f"/missions/{mission['id']}/start", status=202)
-            final, holds = wait_final(gcs, mission["id"], args.timeout, args.resume_holds, crew)
+            held = getattr(args, "give_up_held", None)
+            final, holds = wait_final(
+                gcs, mission["id"], args.timeout, args.resume_holds, crew, held
+            )
+        except HeldError as e:  # given up: nothing measured, the plan's own figures kept
+            return {"state": f"not measured: {e}", **plan_figures(plan)}
         finally:
             if truth is not None:
                 truth.__exit__()
@@ -372,12 +396,20 @@ def fly(
         clearance=plan.params.apf.clearance,
         holds_resumed=holds,
         refills=[] if crew is None else [list(k) for k in crew.done],
-        plan_missed=plan.metrics.predicted_missed_pct,
-        plan_over=plan.metrics.predicted_over_sprayed_pct,
-        plan_spray_time=plan.metrics.spray_phase_time_s,
-        plan_op_time=plan.metrics.predicted_operation_time_s,
+        **plan_figures(plan),
     )
     return out
+
+
+def plan_figures(plan: Plan) -> dict[str, Any]:
+    """The plan's own predictions: missed, over-sprayed [%], spray phase, operation [s]."""
+    m = plan.metrics
+    return {
+        "plan_missed": m.predicted_missed_pct,
+        "plan_over": m.predicted_over_sprayed_pct,
+        "plan_spray_time": m.spray_phase_time_s,
+        "plan_op_time": m.predicted_operation_time_s,
+    }
 
 
 # -- the table ---------------------------------------------------------------------------------
@@ -430,6 +462,13 @@ def add_flight_args(ap: argparse.ArgumentParser, raw_dir: str = "px4_vs_sim") ->
         type=int,
         default=0,
         help="resume a mission the service paused (its proximity guard) up to this many times",
+    )
+    ap.add_argument(
+        "--give-up-held",
+        type=float,
+        default=None,
+        help="give a flight up once the service has held it this long [s] with no resume left "
+        "(default: wait for --timeout)",
     )
     ap.add_argument("--rate", type=float, default=25.0, help="application rate [l/ha]")
     ap.add_argument("--tank-fill", type=float, default=10.0, help="tank fill per drone [l]")

@@ -207,6 +207,46 @@ def test_the_refill_crew_leaves_other_breakpoints_alone() -> None:
     assert gcs.calls == []
 
 
+class FakeMissionGcs:
+    """A mission that answers ``states`` in turn (the last one for ever), resumes recorded."""
+
+    def __init__(self, states: list[str]) -> None:
+        self.states, self.resumed = states, 0
+
+    def get(self, path: str) -> dict[str, Any]:
+        state = self.states.pop(0) if len(self.states) > 1 else self.states[0]
+        return {"id": "m1", "state": state, "vehicles": [], "left": None}
+
+    def events(self, mission_id: str) -> list[dict[str, str]]:
+        return [{"kind": "fault", "text": "guard: 2.57 m from vehicle 3: all hold"}]
+
+    def post(self, path: str, body: Any = None, status: int = 201) -> Any:
+        assert path == "/missions/m1/resume" and status == 202
+        self.resumed += 1
+
+    def wait_final(self, mission_id: str, timeout: float) -> dict[str, Any]:
+        raise TimeoutError("not final")
+
+
+def test_a_hold_is_resumed_as_told_then_given_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(vs.time, "sleep", lambda s: None)
+    gcs = FakeMissionGcs(["running", "paused", "running", "completed"])
+    final, holds = vs.wait_final(gcs, "m1", 60.0, 1, give_up_held_s=5.0)
+    assert final["state"] == "completed" and gcs.resumed == 1
+    assert holds == ["guard: 2.57 m from vehicle 3: all hold"]
+    # held again with no resume left: given up (a clock that moves 1 s a look)
+    clock = iter(range(1000))
+    monkeypatch.setattr(vs.time, "monotonic", lambda: float(next(clock)))
+    gcs = FakeMissionGcs(["running", "paused", "paused"])
+    with pytest.raises(vs.HeldError, match=r"held 5 s, 1 hold\(s\) resumed .*guard: 2.57 m"):
+        vs.wait_final(gcs, "m1", 60.0, 1, give_up_held_s=5.0)
+    assert gcs.resumed == 1
+    # without a give-up: px4_vs_sim's wait, to its timeout
+    gcs = FakeMissionGcs(["paused"])
+    with pytest.raises(TimeoutError):
+        vs.wait_final(gcs, "m1", 60.0, 0)
+
+
 # -- run_all -----------------------------------------------------------------------------------
 
 
