@@ -369,6 +369,7 @@ def fly(
             if truth is not None:
                 truth.__exit__()
         report = gcs.get(f"/missions/{mission['id']}/report")
+        events = gcs.events(mission["id"])
         if platform == "px4":
             switches = pump_switches(Path(final["tlog_path"]), wall_minus_mono)
             tracks = []
@@ -382,7 +383,9 @@ def fly(
     raw = args.raw_dir / f"{platform}_{control}"
     raw.mkdir(parents=True, exist_ok=True)  # the flight's data, to re-measure without re-flying
     np.savez_compressed(raw / "tracks.npz", *tracks)
-    (raw / "report.json").write_text(json.dumps({"final": final, "report": report}))
+    (raw / "report.json").write_text(
+        json.dumps({"final": final, "report": report, "events": events})
+    )
     (raw / "plan.json").write_text(plan.model_dump_json())
     field = field_from_spec(body)
     out = truth_figures(plan, field.sprayable(), tracks)
