@@ -50,7 +50,7 @@ import tempfile
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -361,6 +361,7 @@ def fly(
             crew = RefillCrew(gcs, fleet if platform == "sim" else None, args.tank_fill)
         if truth is not None:
             truth.__enter__()
+        given_up: HeldError | None = None
         try:
             gcs.post(f"/missions/{mission['id']}/start", status=202)
             held = getattr(args, "give_up_held", None)
@@ -368,10 +369,16 @@ def fly(
                 gcs, mission["id"], args.timeout, args.resume_holds, crew, held
             )
         except HeldError as e:  # given up: nothing measured, the plan's own figures kept
-            return {"state": f"not measured: {e}", **plan_figures(plan)}
+            given_up = e
         finally:
             if truth is not None:
                 truth.__exit__()
+        if given_up is not None:  # the flight so far kept, to see what held it
+            partial = [] if truth is None else truth.tracks()
+            save_raw(args.raw_dir / f"{platform}_{control}_held", partial, plan, {
+                "events": gcs.events(mission["id"]),
+            })  # fmt: skip
+            return {"state": f"not measured: {given_up}", **plan_figures(plan)}
         report = gcs.get(f"/missions/{mission['id']}/report")
         events = gcs.events(mission["id"])
         if platform == "px4":
@@ -384,15 +391,25 @@ def fly(
         else:
             assert truth is not None
             tracks = [np.column_stack([t[:, :4], t[:, 4] > PUMP_ON]) for t in truth.tracks()]
-    raw = args.raw_dir / f"{platform}_{control}"
-    raw.mkdir(parents=True, exist_ok=True)  # the flight's data, to re-measure without re-flying
-    np.savez_compressed(raw / "tracks.npz", *tracks)
-    (raw / "report.json").write_text(
-        json.dumps({"final": final, "report": report, "events": events})
-    )
-    (raw / "plan.json").write_text(plan.model_dump_json())
+    record = {
+        "final": final,
+        "report": report,
+        "events": events,
+        "holds_resumed": holds,
+        "refills": [] if crew is None else [list(k) for k in crew.done],
+    }
+    # the flight's data, to re-measure without re-flying (remeasure)
+    save_raw(args.raw_dir / f"{platform}_{control}", tracks, plan, record)
+    return measure(plan, body, tracks, record)
+
+
+def measure(
+    plan: Plan, body: dict[str, Any], tracks: Sequence[np.ndarray], record: dict[str, Any]
+) -> dict[str, Any]:
+    """A flown plan's figures: the truth's (tracks) beside the service's (record's report)."""
+    report, final = record["report"], record["final"]
     field = field_from_spec(body)
-    out = truth_figures(plan, field.sprayable(), tracks)
+    out: dict[str, Any] = truth_figures(plan, field.sprayable(), list(tracks))
     dev = report.get("spray_deviation") or report.get("deviation") or {}
     out.update(
         state=final["state"],
@@ -401,11 +418,28 @@ def fly(
         dev_max_est=dev.get("max_m"),
         op_time=report.get("operation_time_s"),
         clearance=plan.params.apf.clearance,
-        holds_resumed=holds,
-        refills=[] if crew is None else [list(k) for k in crew.done],
+        holds_resumed=record.get("holds_resumed", []),
+        refills=record.get("refills", []),
         **plan_figures(plan),
     )
     return out
+
+
+def remeasure(raw: Path, body: dict[str, Any]) -> dict[str, Any]:
+    """The figures of a flight :func:`save_raw` kept in ``raw``, without flying it again."""
+    plan = Plan.model_validate_json((raw / "plan.json").read_text())
+    record = json.loads((raw / "report.json").read_text())
+    with np.load(raw / "tracks.npz") as z:
+        tracks = [z[f"arr_{k}"] for k in range(len(z.files))]
+    return measure(plan, body, tracks, record)
+
+
+def save_raw(raw: Path, tracks: Sequence[np.ndarray], plan: Plan, record: dict[str, Any]) -> None:
+    """A flight's tracks, plan and service record (report, events) into ``raw``."""
+    raw.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(raw / "tracks.npz", *tracks)
+    (raw / "report.json").write_text(json.dumps(record))
+    (raw / "plan.json").write_text(plan.model_dump_json())
 
 
 def plan_figures(plan: Plan) -> dict[str, Any]:
@@ -489,6 +523,11 @@ def add_flight_args(ap: argparse.ArgumentParser, raw_dir: str = "px4_vs_sim") ->
     )
     ap.add_argument("--platforms", nargs="+", default=["px4", "sim"])
     ap.add_argument("--raw-dir", type=Path, default=Path(tempfile.gettempdir()) / raw_dir)
+    ap.add_argument(
+        "--from-raw",
+        action="store_true",
+        help="measure the flights kept in --raw-dir again instead of flying them (the others fly)",
+    )
 
 
 def platforms_to_fly(args: argparse.Namespace) -> tuple[list[str], str | None]:
@@ -507,7 +546,13 @@ def fly_logged(
     platform: str, control: str, args: argparse.Namespace, body: dict[str, Any], what: str = ""
 ) -> dict[str, Any]:
     """:func:`fly` in a fresh temporary directory, its outcome and time printed; a flight that
-    raises gives ``{"state": "not measured: …"}`` (the other flights still fly)."""
+    raises gives ``{"state": "not measured: …"}`` (the other flights still fly). With
+    ``--from-raw``, a flight kept in ``--raw-dir`` is measured again instead of flown."""
+    raw = args.raw_dir / f"{platform}_{control}"
+    if getattr(args, "from_raw", False) and (raw / "tracks.npz").exists():
+        fig = remeasure(raw, body)
+        print(f"{what}{control} on {platform}: {fig['state']} (kept in {raw})", flush=True)
+        return fig
     with tempfile.TemporaryDirectory(prefix=f"px4_vs_sim_{platform}_") as tmp:
         t = time.monotonic()
         try:

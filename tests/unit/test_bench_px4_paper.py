@@ -255,3 +255,53 @@ def test_run_all_runs_it_only_when_asked_with_a_px4_timeout() -> None:
     assert run_all.timeout_of("px4_paper.py", 300.0) >= 2 * run_all.PX4_TIMEOUT_S
     assert run_all.timeout_of("px4_vs_sim.py", 300.0) == run_all.PX4_TIMEOUT_S
     assert run_all.timeout_of("plan.py", 300.0) == 300.0
+
+
+SMALL_FIELD = {
+    "name": "small",
+    "local": {
+        "origin": {"lon": 8.55, "lat": 47.37},
+        "exterior": [[0, 5], [60, 5], [60, 35], [0, 35]],
+    },
+    "obstacles": [{"kind": "tree", "center": [22.0, 19.0], "radius": 1.5, "height": 8}],
+}
+
+
+def test_a_kept_flight_is_measured_again_without_flying(tmp_path: Path) -> None:
+    """save_raw → remeasure gives the figures measure gave; --from-raw flies nothing."""
+    from gcs.planning.field_spec import field_from_spec
+    from gcs.planning.plan import PlanParams
+    from gcs.planning.planner import plan_field
+
+    plan = plan_field(field_from_spec(SMALL_FIELD), PlanParams(drones=2, speed=4.0))
+    tracks = []
+    for d in plan.drones:  # the plan flown perfectly, 1 cm to the left
+        tr = d.trajectory()
+        left = tr.position + np.array([0.0, 0.01, 0.0])
+        tracks.append(np.column_stack([tr.t, left, tr.spray]))
+    record = {
+        "final": {"state": "completed"},
+        "report": {"missed_pct": 1.0, "over_sprayed_pct": 2.0, "operation_time_s": 99.0},
+        "events": [],
+        "holds_resumed": ["guard: a hold"],
+        "refills": [[0, 1]],
+    }
+    direct = vs.measure(plan, SMALL_FIELD, tracks, record)
+    raw = tmp_path / "px4_smc"
+    vs.save_raw(raw, tracks, plan, record)
+    again = vs.remeasure(raw, SMALL_FIELD)
+    assert_same_figures(again, direct)
+    assert again["xt_max"] == pytest.approx(0.01, abs=1e-6)
+    assert again["missed_est"] == 1.0 and again["holds_resumed"] == ["guard: a hold"]
+
+    args = type("Args", (), {"raw_dir": tmp_path, "from_raw": True})()
+    assert_same_figures(vs.fly_logged("px4", "smc", args, SMALL_FIELD), direct)
+
+
+def assert_same_figures(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert a.keys() == b.keys()
+    for key, value in b.items():
+        if isinstance(value, float):
+            assert a[key] == pytest.approx(value), key
+        else:
+            assert a[key] == value, key
