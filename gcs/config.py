@@ -103,6 +103,9 @@ class Settings(BaseSettings):
     # from each vehicle's attitude and velocity (gcs.control.drag), from this prior [1/s]
     drag_feedforward: bool = True
     drag_prior_per_s: float = Field(0.0, ge=0, le=2)
+    # the smc mode's gains (gcs.control.smc.SMCGains presets): "tuned" fits PX4 SITL's quad,
+    # "autopilot" an airframe whose attitude loop lags ≈ 0.15 s (gcs.sim's 25 kg sprayer)
+    smc_gains: Literal["tuned", "autopilot", "tuned-structure", "paper"] = "tuned"
 
     @field_validator("vehicles", mode="before")
     @classmethod

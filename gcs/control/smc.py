@@ -50,10 +50,14 @@ Presets (:meth:`SMCGains.preset`), measured side by side in ``bench/tracking.py`
   (s + 14)(s + 12 + …): it tracks on the paper's own model (instant actuators, unbounded
   torque) but not once the rotors lag 30 ms and the torque saturates at 80 N·m.
 - ``tuned-structure``: the paper's law with re-tuned gains only.
-- ``tuned`` (the default for flight): adds two terms the paper does not have, each
-  switchable — an integral sliding surface (``ki1``) against steady drag and wind, and a
+- ``tuned`` (:mod:`gcs.control.closed_loop`'s default): adds two terms the paper does not
+  have, each switchable — an integral sliding surface (``ki1``) against steady drag and wind, and a
   feed-forward preview (``preview``) against the attitude/actuator lag in turn entries —
   and a rate limit on the command filter's feed-forward.
+- ``autopilot``: ``tuned`` with a slower horizontal motion loop, for Θ_d flown by an
+  autopilot's attitude controller that lags ≈ 0.15 s (gcs.sim's 25 kg sprayer; PX4 SITL's
+  quad answers faster and flies ``tuned`` better); the motion gains may be given per axis
+  (east, north, up).
 """
 
 from __future__ import annotations
@@ -66,6 +70,9 @@ from gcs.control.allocation import ThrustAttitude, acceleration_to_thrust_attitu
 from gcs.control.frames import wrap_pi
 from gcs.control.model import VehicleParams
 
+Axes = tuple[float, float, float]
+"""A motion-loop gain per axis (east, north, up)."""
+
 COS_THETA_GUARD = float(np.cos(np.radians(80.0)))
 """The attitude law treats |θ| > 80° as 80° inside W and Ẇ."""
 
@@ -74,9 +81,10 @@ COS_THETA_GUARD = float(np.cos(np.radians(80.0)))
 class SMCGains:
     """Both loops' gains; defaults: the paper's (c₁, k₁, k₂, c₂, k₃, k₄) = (8, 6, 10, 9, 5, 12)."""
 
-    c1: float = 8.0
-    k1: float = 6.0
-    k2: float = 10.0
+    # the motion loop's gains: one value for all three axes, or (east, north, up)
+    c1: float | Axes = 8.0
+    k1: float | Axes = 6.0
+    k2: float | Axes = 10.0
     c2: float = 9.0
     k3: float = 5.0
     k4: float = 12.0
@@ -86,17 +94,22 @@ class SMCGains:
     d_w: tuple[float, float, float] = (1.0, 1.0, 1.0)  # D_ω [rad/s²]
     phi1: float = 0.5  # boundary layer of S₁ [m/s]; 0 = sgn (unless layer_gain1 is set)
     phi2: float = 0.5  # boundary layer of S₂ [rad/s]; 0 = sgn (unless layer_gain2 is set)
-    layer_gain1: float | None = None  # κ₁: Φ₁ = (η₁ + D_v)/κ₁ per axis (Slotine's rule)
+    layer_gain1: float | Axes | None = None  # κ₁: Φ₁ = (η₁ + D_v)/κ₁ per axis (Slotine's rule)
     layer_gain2: float | None = None  # κ₂: Φ₂ = (η₂ + D_ω)/κ₂ per axis
     eps1: float = 0.1  # regularisation of S₁(e₁·e₂)/‖S₁‖² [m²/s²]
     eps2: float = 0.1  # regularisation of S₂(e₃·e₄)/‖S₂‖² [rad²/s²]
     filter_omega: float = 50.0  # command filter bandwidth on Θ_d [rad/s]
     filter_rate_limit: tuple[float, float, float] = (np.inf, np.inf, np.inf)  # |Θ̇_d| [rad/s]
-    ki1: float = 0.0  # integral sliding surface S₁ += k_i σ, σ̇ = e₁ (0: the paper's S₁) [1/s²]
+    ki1: float | Axes = 0.0  # integral surface S₁ += k_i σ, σ̇ = e₁ (0: the paper's S₁) [1/s²]
     sigma_max: float = 0.5  # |σ| clamp [m·s]
     integral_zone: float = 0.3  # σ integrates only while |e₁| < this, per axis [m]
     preview: float = 0.0  # feed-forward p̈_d(t + preview) [s] (0: the paper's p̈_d(t))
     ff_window: float = 0.0  # feed-forward = mean of p̈_d over this window around it [s]
+
+    @property
+    def integrates(self) -> bool:
+        """Whether the integral sliding surface is on (``ki1`` > 0 on some axis)."""
+        return bool(np.any(np.asarray(self.ki1) > 0.0))
 
     @staticmethod
     def paper() -> SMCGains:
@@ -132,7 +145,7 @@ class SMCGains:
 
     @staticmethod
     def tuned() -> SMCGains:
-        """:meth:`tuned_structure` plus two additions beyond the paper (the default for flight):
+        """:meth:`tuned_structure` plus two additions beyond the paper (the closed loop's default):
 
         - an integral sliding surface (k_i = 4 s⁻², conditional on being inside the layer)
           that removes the steady error of unmodelled drag and wind, which the paper's
@@ -147,12 +160,41 @@ class SMCGains:
         return replace(SMCGains.tuned_structure(), ki1=4.0, preview=0.08)
 
     @staticmethod
+    def autopilot() -> SMCGains:
+        """:meth:`tuned` for a motion loop whose Θ_d an autopilot's attitude controller flies
+        with a lag of ≈ 0.15 s (the service's ``smc`` mode, ``GCS_SMC_GAINS=autopilot``).
+
+        Through gcs.sim's cascade (PX4's attitude and rate loops on the 25 kg sprayer's
+        inertia and torque limits) and a 20 Hz link, :meth:`tuned`'s horizontal loop
+        (velocity gain 10 s⁻¹) limit-cycles at ≈ 1 Hz with ±35° of pitch and ±2 m/s along
+        the lane, and the guard held every paper-field flight; this one completes it. PX4
+        SITL's small SIH quad answers faster: there :meth:`tuned` tracks better (paper field,
+        cross-track p95 0.61 m against 0.88 m), so it stays the default. Horizontally: poles
+        (s + 1.5)(s + 3), no integral (the drag it was for is fed forward,
+        :mod:`gcs.control.drag`), a 0.2 s preview (the attitude lag); vertically the thrust
+        acts at once and :meth:`tuned`'s gains stay.
+        """
+        t = SMCGains.tuned()
+        assert isinstance(t.c1, float) and isinstance(t.k1, float) and isinstance(t.k2, float)
+        assert isinstance(t.layer_gain1, float) and isinstance(t.ki1, float)
+        return replace(
+            t,
+            c1=(0.75, 0.75, t.c1),
+            k1=(0.75, 0.75, t.k1),
+            k2=(1.0, 1.0, t.k2),
+            layer_gain1=(2.0, 2.0, t.layer_gain1),
+            ki1=(0.0, 0.0, t.ki1),
+            preview=0.2,
+        )
+
+    @staticmethod
     def preset(name: str) -> SMCGains:
-        """``"paper"``, ``"tuned-structure"`` or ``"tuned"``."""
+        """``"paper"``, ``"tuned-structure"``, ``"tuned"`` or ``"autopilot"``."""
         presets = {
             "paper": SMCGains.paper,
             "tuned-structure": SMCGains.tuned_structure,
             "tuned": SMCGains.tuned,
+            "autopilot": SMCGains.autopilot,
         }
         if name not in presets:
             raise ValueError(f"unknown SMC preset {name!r}; choose one of {sorted(presets)}")
@@ -181,7 +223,8 @@ def layer_widths(gains: SMCGains) -> tuple[np.ndarray | float, np.ndarray | floa
     disturbance bound, so a larger D widens the layer instead of raising the loop gain.
     """
     g = gains
-    w1 = g.phi1 if g.layer_gain1 is None else (g.eta1 + np.asarray(g.d_v)) / g.layer_gain1
+    d1 = g.eta1 + np.asarray(g.d_v)
+    w1 = g.phi1 if g.layer_gain1 is None else d1 / np.asarray(g.layer_gain1)
     w2 = g.phi2 if g.layer_gain2 is None else (g.eta2 + np.asarray(g.d_w)) / g.layer_gain2
     return w1, w2
 
@@ -219,16 +262,17 @@ def motion_law(
     clipped to the integral zone, so a large error is flown out by the paper's law alone.
     """
     g = gains
+    c1, k1, k2, ki1 = (np.asarray(x, dtype=float) for x in (g.c1, g.k1, g.k2, g.ki1))
     e1 = p - p_d
     de1 = v - v_d
-    e2 = de1 + g.c1 * e1
-    s1 = g.k1 * e1 + e2
-    u = a_d - (g.k1 + g.c1) * de1
-    if g.ki1 > 0.0 and sigma is not None:
-        s1 = s1 + g.ki1 * sigma
-        u = u - g.ki1 * np.clip(e1, -g.integral_zone, g.integral_zone)
+    e2 = de1 + c1 * e1
+    s1 = k1 * e1 + e2
+    u = a_d - (k1 + c1) * de1
+    if g.integrates and sigma is not None:
+        s1 = s1 + ki1 * sigma
+        u = u - ki1 * np.clip(e1, -g.integral_zone, g.integral_zone)
     robust = (g.eta1 + np.asarray(g.d_v)) * sat(s1, layer_widths(g)[0])
-    u = u - g.k2 * s1 - robust - _cross_term(s1, e1, e2, g.eps1)
+    u = u - k2 * s1 - robust - _cross_term(s1, e1, e2, g.eps1)
     return u, s1, e1
 
 
@@ -391,11 +435,11 @@ class SMCController:
         ``sigma_max``.
         """
         g = self.gains
-        if g.ki1 > 0.0 and self._sigma is None:
+        if g.integrates and self._sigma is None:
             self._sigma = np.zeros_like(np.asarray(p, dtype=float))
         u, s1, e1 = motion_law(p, v, p_d, v_d, a_d, g, self._sigma)
         cmd = acceleration_to_thrust_attitude(u, yaw_d, self.mass_estimate(tank_l), self.params)
-        if g.ki1 > 0.0 and self._sigma is not None:
+        if g.integrates and self._sigma is not None:
             inside = (np.abs(s1) < layer_widths(g)[0]) & (np.abs(e1) < g.integral_zone)
             inside &= ~cmd.saturated[:, None]
             self._sigma = np.clip(

@@ -19,7 +19,7 @@ class MissionConfig:
     rate_hz: float = 20.0
     time_scale: float = 1.0
     control: ControlMode = "trajectory"
-    smc_gains: str = "tuned"  # SMCGains preset
+    smc_gains: str = "tuned"  # SMCGains preset (Settings.smc_gains)
     # the airframe's linear drag fed forward with the plan's velocity (gcs.control.drag):
     # identified in flight from each vehicle's attitude and velocity, from this prior [1/s]
     drag_feedforward: bool = True

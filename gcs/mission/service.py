@@ -132,6 +132,7 @@ class MissionService(ObserveMixin, ReflyMixin, TanksMixin):
             "drone_half_span_m": self.settings.drone_half_span_m,
             "drag_feedforward": self.settings.drag_feedforward,
             "drag_prior_per_s": self.settings.drag_prior_per_s,
+            "smc_gains": self.settings.smc_gains,
         }
         return MissionConfig(**{**base, **overrides})
 
