@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tests.px4 import truth
+
 BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 
@@ -141,9 +143,17 @@ def test_spans_run_from_the_first_flagged_sample_to_the_last_over_the_fleet() ->
     a = np.column_stack([t, t, t, np.where((t > 0) & (t < 9), 2.0, 0.0), (t >= 3) & (t <= 5)])
     b = np.column_stack([t + 1, t, t, np.where(t < 9, 2.0, 0.0), (t >= 6) & (t <= 7)])
     tracks = [a.astype(float), b.astype(float)]
-    assert vs.span(tracks, [tr[:, 4] > 0.5 for tr in tracks]) == pytest.approx(8.0 - 3.0)
-    assert vs.span(tracks, [tr[:, 3] > vs.AIRBORNE_M for tr in tracks]) == pytest.approx(9.0 - 1.0)
-    assert vs.span(tracks, [np.zeros(len(tr), bool) for tr in tracks]) is None
+    assert truth.span(tracks, [tr[:, 4] > 0.5 for tr in tracks]) == pytest.approx(8.0 - 3.0)
+    airborne = [tr[:, 3] > truth.AIRBORNE_M for tr in tracks]
+    assert truth.span(tracks, airborne) == pytest.approx(9.0 - 1.0)
+    assert truth.span(tracks, [np.zeros(len(tr), bool) for tr in tracks]) is None
+
+
+def test_pump_state_follows_its_acknowledged_switches_and_is_off_before_the_first() -> None:
+    t = np.array([0.0, 1.0, 1.5, 2.0, 3.5, 9.0])
+    on = truth.pump_state(t, [(1.0, True), (2.0, False), (3.0, True)])
+    assert on.tolist() == [False, True, True, False, True, True]
+    assert not truth.pump_state(t, []).any()
 
 
 class FakeHttp:
