@@ -7,8 +7,9 @@ vehicles closer than 1 m, all disarmed, every pump command acknowledged), and on
 own record: every vehicle landed, the report and the tlog written, no fault event.
 
 The field is the issue's 60 m × 30 m with one tree (where the formation once never assembled
-and two vehicles came 0.31 m apart while descending); the paper's own field is flown by
-``bench/px4_vs_sim.py``.
+and two vehicles came 0.31 m apart while descending), in MAVSDK and smc; the paper's own
+field flies in pymavlink and trajectory control in ``test_px4_paper`` (and in both modes by
+``bench/px4_vs_sim.py``), the other two pairings in ``test_px4_faults``.
 """
 
 from __future__ import annotations
@@ -43,8 +44,9 @@ def tlog_sources(path: Path) -> dict[int, int]:
 
 @pytest.mark.parametrize(
     ("backend", "control"),
-    # the other two pairings fly in test_px4_faults (CI's time: five PX4 take 2–3 min a mission)
-    [("pymavlink", "trajectory"), ("mavsdk", "smc")],
+    # pymavlink and trajectory fly the paper field (test_px4_paper), the other two pairings
+    # test_px4_faults' missions (CI's time: five PX4 take 2–3 min a small field)
+    [("mavsdk", "smc")],
 )
 def test_small_field_flown_on_five_px4(px4_gcs, backend: str, control: str) -> None:
     gcs = px4_gcs(5, backend=backend)
