@@ -160,6 +160,17 @@ class GroundTruth:
         h = rows[:, 3] - rows[0, 3]
         return np.column_stack([rows[:, 0], x, y, h, np.full(len(rows), np.nan)])
 
+    def save(self, path: Path) -> None:
+        """Every true state recorded, per system id (``sys<id>``: monotonic time, lat, lon,
+        alt AMSL, vn, ve, vd), and ``wall_minus_mono``, to an ``.npz``: a failed flight's
+        truth to look at after its PX4 is gone."""
+        with self._lock:
+            rows = {
+                f"sys{k}": np.asarray(v, dtype=float).reshape(-1, 7)
+                for k, v in self.samples.items()
+            }
+        np.savez_compressed(path, wall_minus_mono=time.time() - time.monotonic(), **rows)
+
     def close(self) -> None:
         self._stop.set()
         self._sock.close()

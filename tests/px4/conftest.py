@@ -8,7 +8,8 @@ is none every test here skips, saying why, so ``make test`` passes on a machine 
 run folder (``tmp_path/px4``), PX4's ground truth (``HIL_STATE_QUATERNION``) on its GCS link,
 and the real service (uvicorn, SQLite under ``tmp_path``) with ``GCS_VEHICLES`` =
 ``udpin://0.0.0.0:14540+i`` on that backend, at 1× (PX4's own clock). Teardown stops the
-service, then exactly the PIDs ``start.sh`` recorded, also when the test failed.
+service, keeps PX4's truth in ``tmp_path/truth-<k>.npz`` (:meth:`GroundTruth.save`), then
+stops exactly the PIDs ``start.sh`` recorded, also when the test failed.
 
 The checks every mission of the suite makes (:func:`check_flight`), on the truth, not on
 what the service was told: no vehicle inside an obstacle's footprint grown by ``touch_m``
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 import pytest
 import shapely
+from pymavlink import mavutil
 
 from gcs.geo import LocalFrame
 from gcs.sim.px4_sitl import Px4Sitl, find_px4_sitl
@@ -46,6 +48,18 @@ HALF_SPAN_M = 0.5
 # sortie would fly another calibration. (The refused re-arming after a landing, "Resolve
 # system health failures first", was PX4 left disarmed in OFFBOARD: the runtime holds first.)
 PX4_PARAMS = {"SIM_BAT_DRAIN": 900, "SENS_IMU_AUTOCAL": 0}
+# the fault scenarios' field: the issue's 60 m × 30 m with one tree, where the formation once
+# never assembled and two vehicles came 0.31 m apart while descending
+TREE = {"kind": "tree", "center": [22.0, 19.0], "radius": 1.5, "height": 8}
+SMALL_FIELD = {
+    "name": "px4-small",
+    "local": {
+        "origin": {"lon": PAPER_HOME[1], "lat": PAPER_HOME[0]},
+        "exterior": [[0, 5], [60, 5], [60, 35], [0, 35]],
+    },
+    "obstacles": [TREE],
+}
+SMALL_PARAMS = {"drones": 5, "spray_radius": 2.5, "speed": 4.0}
 
 
 class Px4Fleet:
@@ -160,10 +174,12 @@ def px4_gcs(tmp_path: Path) -> Iterator[Callable[..., Px4Gcs]]:
 
     yield make
     errors: list[BaseException] = []
-    for sitl, gcs in made:
+    for k, (sitl, gcs) in enumerate(made):
         try:
             if gcs is not None:
                 gcs.stop_server()
+            if sitl.truth is not None:  # beside the tlogs: what PX4 truly flew, to look at
+                sitl.truth.save(tmp_path / f"truth-{k}.npz")
         except Exception as e:  # stop PX4 anyway, then report
             errors.append(e)
         sitl.stop()
@@ -250,3 +266,12 @@ def check_flight(
             assert p["commands"] == p["accepted"], f"vehicle {i}: pump commands {p}"
     figures["pump_commands"] = float(sum(p["commands"] for p in report["pump"]))
     return figures
+
+
+def tlog_sources(path: Path) -> dict[int, int]:
+    """Messages per source system id in a tlog."""
+    log = mavutil.mavlink_connection(str(path))
+    src: dict[int, int] = {}
+    while (m := log.recv_match()) is not None:
+        src[m.get_srcSystem()] = src.get(m.get_srcSystem(), 0) + 1
+    return src
