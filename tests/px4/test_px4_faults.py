@@ -2,8 +2,9 @@
 pause and resume; one vehicle sent home and resumed from its breakpoint after its landing; a
 PX4 process killed;
 a motor failure injected (``MAV_CMD_INJECT_FAILURE``, ``SYS_FAILURE_EN=1``); the service
-restarted. Backends and control modes alternate between the scenarios (each runs five PX4 for
-two to three minutes): with :mod:`test_px4_missions` every pairing of the two flies.
+restarted, on the 60 m × 30 m field with a tree (``SMALL_FIELD``). Backends and control modes
+alternate between the scenarios (each runs five PX4 for two to four minutes), so every
+pairing of the two flies; the paper's field flies whole in :mod:`test_px4_paper`.
 
 In every one (``check_flight`` and the checks here): no obstacle touched and no two vehicles
 closer than 1 m on PX4's truth; every vehicle disarmed at the end, none left in the air without
@@ -19,8 +20,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from gcs.geo import LocalFrame
-from tests.px4.conftest import Px4Gcs, check_flight, story
-from tests.px4.test_px4_missions import PARAMS, SMALL_FIELD
+from tests.px4.conftest import SMALL_FIELD, SMALL_PARAMS, Px4Gcs, check_flight, story
 
 MAV_CMD_INJECT_FAILURE = 420
 FAILURE_UNIT_SYSTEM_MOTOR = 101
@@ -53,7 +53,7 @@ def tau_past(gcs: Px4Gcs, mid: str, tau: float, timeout: float = 120) -> None:
 
 def start(gcs: Px4Gcs, mission: dict[str, Any] | None = None) -> tuple[str, dict[str, Any]]:
     body = {"tank_fill_l": 10.0, "hold_for_refill": True, **(mission or {})}
-    _, _, m = gcs.create_mission(SMALL_FIELD, PARAMS, body)
+    _, _, m = gcs.create_mission(SMALL_FIELD, SMALL_PARAMS, body)
     gcs.post(f"/missions/{m['id']}/start", status=202)
     return m["id"], m
 
