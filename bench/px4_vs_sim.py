@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import tempfile
 import threading
@@ -215,8 +216,14 @@ class RefillCrew:
 
 
 @contextmanager
-def px4_service(root: Path, work: Path, home: tuple[float, float], backend: str) -> Iterator[Any]:
-    sitl = Px4Sitl(root, work / "px4", 5, *home, params=PX4_PARAMS)
+def px4_service(
+    root: Path,
+    work: Path,
+    home: tuple[float, float],
+    backend: str,
+    params: dict[str, float] | None = None,
+) -> Iterator[Any]:
+    sitl = Px4Sitl(root, work / "px4", 5, *home, params={**PX4_PARAMS, **(params or {})})
     gcs = None
     try:
         sitl.start()
@@ -267,7 +274,7 @@ def fly(
     frame = LocalFrame(lon0, lat0)
     wall_minus_mono = time.time() - time.monotonic()
     ctx = (
-        px4_service(args.px4_root, work, (lat0, lon0), args.backend)
+        px4_service(args.px4_root, work, (lat0, lon0), args.backend, dict(args.px4_param))
         if platform == "px4"
         else sim_service(work, (lat0, lon0), args.sim_speedup, args.sim_profile, args.sim_seed)
     )
@@ -411,6 +418,17 @@ def table(results: dict[str, dict[str, dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
+def px4_param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` of ``--px4-param``: a PX4 parameter name and its number."""
+    name, sep, value = text.partition("=")
+    if not sep or not re.fullmatch(r"[A-Z][A-Z0-9_]{0,15}", name):
+        raise argparse.ArgumentTypeError(f"{text!r}: want NAME=VALUE, a PX4 parameter name")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: {value!r} is not a number") from None
+
+
 def add_flight_args(ap: argparse.ArgumentParser, raw_dir: str = "px4_vs_sim") -> None:
     """The options :func:`fly` reads (and ``--platforms``), on ``ap``; ``raw_dir``: the default
     folder under the temporary directory the flights' data are kept in."""
@@ -445,6 +463,14 @@ def add_flight_args(ap: argparse.ArgumentParser, raw_dir: str = "px4_vs_sim") ->
         default=False,
         help="refill and resume a vehicle home on a tank break (a field the tanks cannot "
         "spray in one sortie), as a ground crew would",
+    )
+    ap.add_argument(
+        "--px4-param",
+        type=px4_param,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a PX4 parameter set at boot, over the suite's (tests/px4/conftest.py); repeatable",
     )
     ap.add_argument("--platforms", nargs="+", default=["px4", "sim"])
     ap.add_argument("--raw-dir", type=Path, default=Path(tempfile.gettempdir()) / raw_dir)

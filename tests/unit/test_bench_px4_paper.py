@@ -315,3 +315,16 @@ def assert_same_figures(a: dict[str, Any], b: dict[str, Any]) -> None:
             assert a[key] == pytest.approx(value), key
         else:
             assert a[key] == value, key
+
+
+def test_px4_param_option_parses_and_refuses_naming_what_is_wrong() -> None:
+    import argparse
+
+    assert vs.px4_param("SIM_BAT_MIN_PCT=60") == ("SIM_BAT_MIN_PCT", 60.0)
+    for bad, why in (("SIM_BAT_MIN_PCT", "NAME=VALUE"), ("x=1", "NAME=VALUE"), ("A=b", "'b'")):
+        with pytest.raises(argparse.ArgumentTypeError, match=why):
+            vs.px4_param(bad)
+    ap = argparse.ArgumentParser()
+    vs.add_flight_args(ap)
+    args = ap.parse_args(["--px4-param", "MPC_XY_P=1.5", "--px4-param", "SIM_BAT_DRAIN=1800"])
+    assert dict(args.px4_param) == {"MPC_XY_P": 1.5, "SIM_BAT_DRAIN": 1800.0}
