@@ -349,6 +349,8 @@ def measure(
         over_est=report.get("over_sprayed_pct"),
         dev_max_est=dev.get("max_m"),
         op_time=report.get("operation_time_s"),
+        # the setpoint stream's worst late tick [ms]: past COM_OF_LOSS_T, PX4 leaves offboard
+        stream_late_max_ms=(report.get("stream") or {}).get("late_max_ms"),
         clearance=plan.params.apf.clearance,
         holds_resumed=record.get("holds_resumed", []),
         refills=record.get("refills", []),
@@ -493,6 +495,12 @@ def platforms_to_fly(args: argparse.Namespace) -> tuple[list[str], str | None]:
     return platforms, None
 
 
+def late(fig: dict[str, Any]) -> str:
+    """The setpoint stream's worst late tick, said beside a flight's outcome."""
+    ms = fig.get("stream_late_max_ms")
+    return "" if ms is None else f", setpoint stream late up to {ms:.0f} ms"
+
+
 def fly_logged(
     platform: str, control: str, args: argparse.Namespace, body: dict[str, Any], what: str = ""
 ) -> dict[str, Any]:
@@ -502,7 +510,9 @@ def fly_logged(
     raw = args.raw_dir / f"{platform}_{control}"
     if getattr(args, "from_raw", False) and (raw / "tracks.npz").exists():
         fig = remeasure(raw, body)
-        print(f"{what}{control} on {platform}: {fig['state']} (kept in {raw})", flush=True)
+        print(
+            f"{what}{control} on {platform}: {fig['state']}{late(fig)} (kept in {raw})", flush=True
+        )
         return fig
     with tempfile.TemporaryDirectory(prefix=f"px4_vs_sim_{platform}_") as tmp:
         t = time.monotonic()
@@ -512,7 +522,9 @@ def fly_logged(
             traceback.print_exc()
             fig = {"state": f"not measured: {type(e).__name__}: {e}"}
         took = time.monotonic() - t
-        print(f"{what}{control} on {platform}: {fig['state']} ({took:.0f} s)", flush=True)
+        print(
+            f"{what}{control} on {platform}: {fig['state']}{late(fig)} ({took:.0f} s)", flush=True
+        )
         for why in fig.get("holds_resumed", []):
             print(f"  held, resumed: {why}", flush=True)
     return fig

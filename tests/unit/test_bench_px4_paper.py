@@ -4,6 +4,7 @@ the script as a PX4 one; nothing flies."""
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import sys
 from pathlib import Path
@@ -318,8 +319,6 @@ def assert_same_figures(a: dict[str, Any], b: dict[str, Any]) -> None:
 
 
 def test_px4_param_option_parses_and_refuses_naming_what_is_wrong() -> None:
-    import argparse
-
     assert vs.px4_param("SIM_BAT_MIN_PCT=60") == ("SIM_BAT_MIN_PCT", 60.0)
     for bad, why in (("SIM_BAT_MIN_PCT", "NAME=VALUE"), ("x=1", "NAME=VALUE"), ("A=b", "'b'")):
         with pytest.raises(argparse.ArgumentTypeError, match=why):
